@@ -1,0 +1,46 @@
+"""Metrics: pure functions of a result Dataset (docs/results.md gives the formulas).
+
+All window statistics use the samples with t_start <= t <= t_end (uniform sampling assumed, so
+a mean over samples is the time average).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import xarray as xr
+
+
+def followers(ds: xr.Dataset) -> xr.Dataset:
+    """The follower robots only (the root leader has no formation errors)."""
+    return ds.sel(robot=ds.robot[ds.leader >= 0])
+
+
+def window(da: xr.DataArray, t_start: float = 0.0, t_end: float | None = None) -> xr.DataArray:
+    return da.sel(time=slice(t_start, t_end))
+
+
+def rms(da: xr.DataArray, t_start: float = 0.0, t_end: float | None = None) -> xr.DataArray:
+    """sqrt(mean over the window of da^2), per remaining dim."""
+    w = window(da, t_start, t_end)
+    return np.sqrt((w**2).mean("time"))
+
+
+def peak(da: xr.DataArray, t_start: float = 0.0, t_end: float | None = None) -> xr.DataArray:
+    """max over the window of |da| (and over every dim but robot)."""
+    w = np.abs(window(da, t_start, t_end))
+    other = [d for d in w.dims if d != "robot"]
+    return w.max(other)
+
+
+def formation_table(ds: xr.Dataset, t_start: float = 10.0) -> xr.Dataset:
+    """Per follower: RMS and max |e1|, |e2| over t >= t_start, and peak |tau| over the run."""
+    f = followers(ds)
+    return xr.Dataset(
+        {
+            "rms_e1": rms(f.e1, t_start),
+            "max_e1": peak(f.e1, t_start),
+            "rms_e2": rms(f.e2, t_start),
+            "max_e2": peak(f.e2, t_start),
+            "peak_tau": peak(f.tau),
+        }
+    )

@@ -1,0 +1,1 @@
+"""The closed loop of the whole fleet as one vector field, and its integration with diffrax."""

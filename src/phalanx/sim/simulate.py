@@ -1,0 +1,290 @@
+"""Integrate a ClosedLoop with diffrax: adaptive (told every discontinuity) or fixed step.
+
+Failures are never carried on silently: a guard event stops the solve when a leader-follower
+distance gets too small, a speed or position diverges, or the state is not finite; solver
+failures (step-size collapse, too many steps) are returned, not raised.
+Discontinuities (piecewise leader commands, pulse edges) are chunk boundaries: no step crosses
+one, for the adaptive and the fixed-step methods alike. Either way the samples
+computed up to then are kept and `Trajectory.failure` says which robot, quantity and time.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from typing import NamedTuple
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import Array
+
+from .closed_loop import ClosedLoop, FleetState, Record
+from .solvers import ADAPTIVE_SOLVERS, FIXED_SOLVERS
+
+
+@dataclasses.dataclass(frozen=True)
+class SolverSettings:
+    """How to step (static: a change recompiles)."""
+
+    method: str = "tsit5"  # one of ADAPTIVE_SOLVERS or FIXED_SOLVERS
+    rtol: float = 1e-6
+    atol: float = 1e-8
+    dt: float = 1e-3  # the step of fixed-step methods; the first trial step of adaptive ones
+    max_steps: int = 2_000_000  # per chunk
+    segments: int = 20  # chunks for progress (plus one per discontinuity)
+
+
+@dataclasses.dataclass(frozen=True)
+class Guards:
+    """Limits beyond which a run is declared failed."""
+
+    min_distance: float = 0.05  # [m] leader-follower distance l (the controller divides by l)
+    max_speed: float = 50.0  # [m/s] or [rad/s]
+    max_position: float = 1.0e5  # [m]
+
+
+@dataclasses.dataclass(frozen=True)
+class Failure:
+    """Why and where a run stopped early."""
+
+    time: float
+    robot: int | None  # robot index (None: not attributable to one robot)
+    quantity: str
+    reason: str
+
+    def message(self, robot_ids: tuple[int, ...] | None = None) -> str:
+        who = ""
+        if self.robot is not None:
+            rid = robot_ids[self.robot] if robot_ids else self.robot
+            who = f"robot {rid}: "
+        return f"{who}{self.quantity} — {self.reason} at t = {self.time:.4f} s"
+
+
+class Trajectory(NamedTuple):
+    """Samples of a run. Times after a failure are dropped (only computed samples are kept)."""
+
+    ts: np.ndarray  # (T,)
+    record: Record  # leaves (T, ...)
+    failure: Failure | None
+    num_steps: int
+    num_rejected: int
+
+
+def _guard_violations(loop: ClosedLoop, y: FleetState, guards: Guards):
+    """Boolean arrays per guard (True = violated)."""
+    lead_poses = loop._all(y.leader_pose, y.pose)[np.array(loop.leaders)]
+    from ..formation.geometry import pair_geometry
+
+    geom = pair_geometry(lead_poses, y.pose, loop.sensor_offset)
+    finite = jnp.stack([jnp.all(jnp.isfinite(leaf)) for leaf in jax.tree.leaves(y)])
+    return {
+        "distance": geom.l < guards.min_distance,
+        "speed": jnp.any(jnp.abs(y.velocity) > guards.max_speed, axis=-1),
+        "position": jnp.any(jnp.abs(y.pose[:, :2]) > guards.max_position, axis=-1),
+        "finite": ~finite,
+    }
+
+
+def _event_fn(guards: Guards):
+    def cond_fn(t, y, args, **kwargs):
+        loop = args
+        v = _guard_violations(loop, y, guards)
+        return (
+            jnp.any(v["distance"])
+            | jnp.any(v["speed"])
+            | jnp.any(v["position"])
+            | jnp.any(v["finite"])
+        )
+
+    return cond_fn
+
+
+def _save_fn(t, y, args):
+    return args.record(t, y)
+
+
+class _ChunkOutput(NamedTuple):
+    record: Record
+    final: FleetState
+    t_end: Array
+    result: Array
+    stopped_by_guard: Array
+    num_accepted: Array
+    num_rejected: Array
+
+
+@eqx.filter_jit
+def _solve_chunk(loop, y0, t0, t1, ts, settings, guards) -> _ChunkOutput:
+    """Integrate over one chunk [t0, t1] that contains no discontinuity of the vector field."""
+    term = diffrax.ODETerm(lambda t, y, args: args.vector_field(t, y))
+    if settings.method in ADAPTIVE_SOLVERS:
+        solver = ADAPTIVE_SOLVERS[settings.method]()
+        controller = diffrax.PIDController(rtol=settings.rtol, atol=settings.atol)
+    else:
+        solver = FIXED_SOLVERS[settings.method]()
+        controller = diffrax.ConstantStepSize()
+    sol = diffrax.diffeqsolve(
+        term,
+        solver,
+        t0=t0,
+        t1=t1,
+        dt0=jnp.minimum(settings.dt, t1 - t0),
+        y0=y0,
+        args=loop,
+        saveat=diffrax.SaveAt(
+            subs=[diffrax.SubSaveAt(ts=ts, fn=_save_fn), diffrax.SubSaveAt(t1=True)]
+        ),
+        stepsize_controller=controller,
+        event=diffrax.Event(_event_fn(guards)),
+        max_steps=settings.max_steps,
+        throw=False,
+    )
+    record, final = sol.ys
+    return _ChunkOutput(
+        record=record,
+        final=jax.tree.map(lambda a: a[-1], final),
+        t_end=sol.ts[1][-1],
+        result=sol.result._value,
+        stopped_by_guard=jnp.any(jnp.asarray(sol.event_mask)),
+        num_accepted=sol.stats["num_accepted_steps"],
+        num_rejected=sol.stats["num_rejected_steps"],
+    )
+
+
+class Chunk(NamedTuple):
+    t0: float
+    t1: float
+    samples: np.ndarray  # indices into the sample times
+
+
+def plan_chunks(ts: np.ndarray, jumps: np.ndarray, segments: int) -> list[Chunk]:
+    """Split [0, t_final] at every discontinuity and into `segments` equal parts (for progress
+    and for keeping partial results). A chunk that ends at a discontinuity ends one float
+    before it, so no step ever evaluates the vector field on both sides of a jump (the same
+    convention as diffrax's jump_ts); a sample belongs to the chunk whose [t0, next t0) holds it.
+    """
+    t_final = float(ts[-1])
+    jumps = np.unique(jumps[(jumps > 0.0) & (jumps < t_final)])
+    splits = np.linspace(0.0, t_final, segments + 1)[1:-1]
+    starts = np.unique(np.concatenate([[0.0], jumps, splits]))
+    chunks = []
+    for k, t0 in enumerate(starts):
+        if k + 1 < len(starts):
+            nxt = starts[k + 1]
+            t1 = float(np.nextafter(nxt, -np.inf)) if nxt in jumps else float(nxt)
+            idx = np.nonzero((ts >= t0) & (ts < nxt))[0]
+        else:
+            t1 = t_final
+            idx = np.nonzero(ts >= t0)[0]
+        chunks.append(Chunk(float(t0), t1, idx))
+    return chunks
+
+
+def sample_times(t_final: float, rate: float) -> np.ndarray:
+    n = int(np.floor(t_final * rate + 1e-9))
+    ts = np.arange(n + 1) / rate
+    return ts if ts[-1] >= t_final - 1e-12 else np.append(ts, t_final)
+
+
+def simulate(
+    loop: ClosedLoop,
+    y0: FleetState,
+    t_final: float,
+    sample_rate: float = 100.0,
+    settings: SolverSettings = SolverSettings(),
+    guards: Guards = Guards(),
+    on_progress: Callable[[float], None] | None = None,
+) -> Trajectory:
+    """Integrate `loop` from `y0` over [0, t_final]; outputs sampled at `sample_rate` Hz.
+
+    The integration is split into chunks (see `plan_chunks`), each one call of the same compiled
+    program; `on_progress(fraction)` is called after each. A guard violation, a solver failure
+    or Ctrl-C ends the run early and the samples computed so far are returned.
+    """
+    ts = sample_times(t_final, sample_rate)
+    chunks = plan_chunks(ts, loop.discontinuities(), settings.segments)
+    width = max(len(c.samples) for c in chunks)
+    pieces: list[Record] = []
+    kept: list[np.ndarray] = []
+    y, failure, steps, rejected = y0, None, 0, 0
+    for chunk in chunks:
+        t_pad = np.full(width, chunk.t1)
+        t_pad[: len(chunk.samples)] = ts[chunk.samples]
+        try:
+            out = _solve_chunk(
+                loop, y, jnp.asarray(chunk.t0), jnp.asarray(chunk.t1), jnp.asarray(t_pad),
+                settings, guards,
+            )  # fmt: skip
+            out = jax.device_get(out)
+        except KeyboardInterrupt:
+            failure = Failure(chunk.t0, None, "run", "interrupted by the user")
+            break
+        steps += int(out.num_accepted)
+        rejected += int(out.num_rejected)
+        t_end = float(out.t_end)
+        ok = int(out.result) == 0 and not bool(out.stopped_by_guard)
+        n_ok = len(chunk.samples) if ok else int(np.sum(ts[chunk.samples] <= t_end))
+        pieces.append(jax.tree.map(lambda a, n=n_ok: np.asarray(a)[:n], out.record))
+        kept.append(chunk.samples[:n_ok])
+        if not ok:
+            failure = _diagnose(loop, out, t_end, guards)
+            break
+        y = out.final
+        if on_progress is not None:
+            on_progress(chunk.t1 / t_final)
+    record = jax.tree.map(lambda *a: np.concatenate(a), *pieces)
+    return Trajectory(
+        ts=ts[np.concatenate(kept)],
+        record=record,
+        failure=failure,
+        num_steps=steps,
+        num_rejected=rejected,
+    )
+
+
+_GUARD_TEXT = {
+    "distance": ("leader-follower distance l", "fell below the minimum distance"),
+    "speed": ("velocity (v, omega)", "exceeded the maximum speed (divergence)"),
+    "position": ("position", "exceeded the maximum position (divergence)"),
+    "finite": ("state", "is not finite (NaN or inf)"),
+}
+
+
+def _diagnose(loop: ClosedLoop, out: _ChunkOutput, t_end: float, guards: Guards) -> Failure:
+    """Turn a chunk that ended early into a Failure naming robot, quantity and time."""
+    y_last = out.final
+    violations = {k: np.asarray(v) for k, v in _guard_violations(loop, y_last, guards).items()}
+    if violations["finite"].any():
+        return Failure(t_end, _first_nonfinite_robot(loop, y_last), *_GUARD_TEXT["finite"])
+    for key in ("distance", "speed", "position"):
+        bad = np.atleast_1d(violations[key])
+        if bad.any():
+            robot = int(np.array(loop.followers)[np.argmax(bad)])
+            return Failure(t_end, robot, *_GUARD_TEXT[key])
+    # A solver failure: the last accepted state is finite; say whose derivative is not.
+    deriv = loop.vector_field(jnp.asarray(t_end), y_last)
+    robot = _first_nonfinite_robot(loop, deriv)
+    quantity = "state derivative" if robot is not None else "solver"
+    return Failure(t_end, robot, quantity, _result_text(int(out.result)))
+
+
+def _result_text(code: int) -> str:
+    if code == int(diffrax.RESULTS.max_steps_reached._value):
+        return "the solver reached max_steps (increase sim.max_steps, or the run is too stiff)"
+    return "the solver failed (step size collapsed: the vector field is not finite or too stiff)"
+
+
+def _first_nonfinite_robot(loop: ClosedLoop, y: FleetState) -> int | None:
+    per_follower = [
+        np.asarray(~jnp.isfinite(leaf)).reshape(len(loop.followers), -1).any(axis=1)
+        for leaf in (y.pose, y.velocity, *jax.tree.leaves(y.ctrl))
+    ]
+    bad = np.any(per_follower, axis=0)
+    if bad.any():
+        return int(np.array(loop.followers)[np.argmax(bad)])
+    if not np.all(np.isfinite(np.asarray(y.leader_pose))):
+        return loop.root
+    return None
