@@ -29,6 +29,15 @@ Discontinuities
     points see one smooth formula. Derived outputs at a sample time t use the signals' plain
     definitions at t (intervals closed on the left: at t = 20 the first pulse is on).
 
+    The right-hand side is also non-smooth, though continuous, wherever some e1_j or e2_j
+    crosses zero: the adaptation law (18) contains |e1| and |e2|. A step across such a kink
+    loses the method's order (at rtol = 1e-9 this costs about two orders of magnitude of
+    accuracy), so by default (``restart_at_kinks=True``, only relevant when compensating) each
+    zero is located as a terminal ``solve_ivp`` event and the integration is restarted there
+    too. The span up to the kink is integrated a second time with the kink as its end point, so
+    the carried-over state is a genuine step end rather than a dense-output interpolant. This
+    roughly doubles the cost; ``restart_at_kinks=False`` turns it off.
+
 State layout (flat vector, length 3 + 4 * 1468)
     [x0, y0, theta0] for the leader, then for each follower j = 1..4 the block
     [x, y, theta, v, omega, theta_r, alpha_f1, alpha_f2, a_hat_v, a_hat_w, W_1 (729), W_2 (729)].
@@ -335,6 +344,27 @@ def break_times(attack: str, t_end: float) -> list[float]:
     return sorted(tb for tb in times if 0.0 < tb < t_end)
 
 
+def kink_functions() -> list:
+    """g(t, y) = e1_j and e2_j, j = 1..4: where the adaptation law (18) has |.| kinks."""
+
+    def make(j: int, which: int):
+        def g(t: float, y: np.ndarray, *_args) -> float:
+            i = LEADER_OF[j]
+            f = unpack_follower(y, j)
+            xi, yi, thi = (y[0], y[1], y[2]) if i == 0 else _pose(y, i)
+            l, _, psi = pair_geometry(xi, yi, thi, f["x"], f["y"], f["theta"])
+            return l - L_D if which == 1 else wrap_angle(psi - PSI_D[j])
+
+        return g
+
+    return [make(j, which) for j in range(1, N_ROBOTS) for which in (1, 2)]
+
+
+def _pose(y: np.ndarray, n: int) -> tuple[float, float, float]:
+    o = follower_offset(n)
+    return y[o], y[o + 1], y[o + 2]
+
+
 def integrate_states(
     t_eval: np.ndarray,
     attack: str = "sine",
@@ -342,10 +372,19 @@ def integrate_states(
     rtol: float = 1e-9,
     atol: float = 1e-11,
     method: str = "DOP853",
-) -> tuple[np.ndarray, int]:
-    """Flat states at ``t_eval`` (shape (T, STATE_SIZE)) and the total number of RHS calls.
+    *,
+    restart_at_kinks: bool = True,
+) -> tuple[np.ndarray, dict[str, int]]:
+    """Flat states at ``t_eval`` (shape (T, STATE_SIZE)) and integration statistics.
 
-    The integration starts at t = 0 from `initial_state` and is restarted at every break.
+    The integration starts at t = 0 from `initial_state` and ``solve_ivp`` is restarted at
+    every discontinuity of the leader profile / attack. With ``restart_at_kinks`` (and
+    ``compensate``) it is also restarted at every zero of e1_j and e2_j, because the
+    adaptation law (18) has a kink there (|e1|, |e2|) and a step across it loses the order of
+    the method. Each kink is located as a terminal event; the span up to it is then integrated
+    again with t_bound at the kink, so that the state carried over is a genuine step end
+    rather than a dense-output interpolant (whose error would otherwise set the accuracy).
+    Statistics: "nfev" (RHS calls over all ``solve_ivp`` calls), "n_solves", "n_kinks".
     """
     if attack not in ATTACKS:
         raise ValueError(f"unknown attack {attack!r}; expected one of {ATTACKS}")
@@ -353,35 +392,66 @@ def integrate_states(
     if t_eval.ndim != 1 or t_eval.size == 0 or t_eval[0] < 0.0 or np.any(np.diff(t_eval) <= 0):
         raise ValueError("t_eval must be a non-empty, strictly increasing array with t >= 0")
     t_end = float(t_eval[-1])
-    edges = [0.0, *break_times(attack, t_end), t_end]
+    stats = {"nfev": 0, "n_solves": 0, "n_kinks": 0}
 
-    states = np.empty((t_eval.size, STATE_SIZE))
-    y = initial_state(attack)
-    nfev = 0
-    if t_end == 0.0:
-        states[0] = y
-        return states, nfev
-    for k, (a, b) in enumerate(itertools.pairwise(edges)):
-        last = k == len(edges) - 2
-        mask = (t_eval >= a) & ((t_eval <= b) if last else (t_eval < b))
-        # Ask also for t = b, to carry the state over to the next piece.
-        t_piece = np.append(t_eval[mask][t_eval[mask] < b], b)
+    def solve(t0, t1, y0, t_req, branch_t, events):
         sol = solve_ivp(
             rhs,
-            (a, b),
-            y,
+            (t0, t1),
+            y0,
             method=method,
-            t_eval=t_piece,
-            args=(attack, compensate, 0.5 * (a + b)),
+            t_eval=t_req,
+            args=(attack, compensate, branch_t),
+            events=events or None,
             rtol=rtol,
             atol=atol,
         )
-        if not sol.success:
-            raise RuntimeError(f"solve_ivp failed on [{a}, {b}]: {sol.message}")
-        nfev += sol.nfev
-        states[mask] = sol.y.T[: np.count_nonzero(mask)]
-        y = sol.y[:, -1].copy()
-    return states, nfev
+        if sol.status == -1:
+            raise RuntimeError(f"solve_ivp failed on [{t0}, {t1}]: {sol.message}")
+        stats["nfev"] += sol.nfev
+        stats["n_solves"] += 1
+        return sol
+
+    states = np.empty((t_eval.size, STATE_SIZE))
+    y = initial_state(attack)
+    if t_end == 0.0:
+        states[0] = y
+        return states, stats
+
+    events = kink_functions() if (restart_at_kinks and compensate) else []
+    for g in events:
+        g.terminal = True
+    # Each kink function only watches for a crossing away from the side it is on, so that a
+    # restart at a located zero does not find that same zero again.
+    side = [math.copysign(1.0, g(0.0, y)) for g in events]
+
+    edges = [0.0, *break_times(attack, t_end), t_end]
+    for a, b in itertools.pairwise(edges):
+        branch_t = 0.5 * (a + b)  # selects the branch of every piecewise signal on [a, b]
+        t_cur = a
+        while True:
+            # Samples owned by [t_cur, b); the last piece also owns t_end itself.
+            own = (t_eval >= t_cur) & ((t_eval <= b) if b == t_end else (t_eval < b))
+            idx = np.flatnonzero(own)
+            # Ask also for t = b, to carry the state over to the next piece.
+            t_req = t_eval[idx] if idx.size and t_eval[idx[-1]] == b else np.append(t_eval[idx], b)
+            for g, s in zip(events, side, strict=True):
+                g.direction = -s
+            sol = solve(t_cur, b, y, t_req, branch_t, events)
+            if sol.status == 0:  # reached b without meeting a kink
+                states[idx] = sol.y.T[: idx.size]
+                y = sol.y[:, -1].copy()
+                break
+            (m,) = [k for k, te in enumerate(sol.t_events) if te.size]
+            t_kink = float(sol.t_events[m][-1])
+            idx = idx[t_eval[idx] < t_kink]
+            sol = solve(t_cur, t_kink, y, np.append(t_eval[idx], t_kink), branch_t, [])
+            states[idx] = sol.y.T[: idx.size]
+            y = sol.y[:, -1].copy()
+            side[m] = -side[m]
+            stats["n_kinks"] += 1
+            t_cur = t_kink
+    return states, stats
 
 
 def simulate_reference(
@@ -391,6 +461,8 @@ def simulate_reference(
     rtol: float = 1e-9,
     atol: float = 1e-11,
     method: str = "DOP853",
+    *,
+    restart_at_kinks: bool = True,
 ) -> dict[str, np.ndarray]:
     """Simulate the closed loop and return its signals sampled at ``t_eval``.
 
@@ -401,7 +473,9 @@ def simulate_reference(
     (T, 4), "alpha", "w_f" (T, 4, 2). ``compensate=False`` freezes a_hat at 0.
     """
     t_eval = np.asarray(t_eval, dtype=float)
-    states, _ = integrate_states(t_eval, attack, compensate, rtol, atol, method)
+    states, _ = integrate_states(
+        t_eval, attack, compensate, rtol, atol, method, restart_at_kinks=restart_at_kinks
+    )
     T = t_eval.size
     out: dict[str, np.ndarray] = {"time": t_eval.copy()}
     for key in ("x", "y", "theta", "v", "omega"):

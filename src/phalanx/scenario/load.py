@@ -208,7 +208,7 @@ def _problems_from(exc: pydantic.ValidationError) -> list[Problem]:
         if err["type"] == "value_error" and isinstance(
             err.get("ctx", {}).get("error"), ScenarioConsistencyError
         ):
-            base = _format_loc(_model_at(loc + ("_",))[1][:-1]) if loc else ""
+            base = _format_loc(_model_at((*loc, "_"))[1][:-1]) if loc else ""
             for path, msg in err["ctx"]["error"].problems:
                 problems.append(Problem(f"{base}.{path}" if base else path, msg))
             continue
