@@ -19,15 +19,26 @@ def window(da: xr.DataArray, t_start: float = 0.0, t_end: float | None = None) -
     return da.sel(time=slice(t_start, t_end))
 
 
+def _empty(w: xr.DataArray, keep: list[str]) -> xr.DataArray:
+    """NaN per kept dim: the statistic of an empty window (a run shorter than the window)."""
+    return xr.DataArray(
+        np.full([w.sizes[d] for d in keep], np.nan), dims=keep, coords={d: w[d] for d in keep}
+    )
+
+
 def rms(da: xr.DataArray, t_start: float = 0.0, t_end: float | None = None) -> xr.DataArray:
-    """sqrt(mean over the window of da^2), per remaining dim."""
+    """sqrt(mean over the window of da^2), per remaining dim (NaN for an empty window)."""
     w = window(da, t_start, t_end)
+    if w.sizes["time"] == 0:
+        return _empty(w, [d for d in w.dims if d != "time"])
     return np.sqrt((w**2).mean("time"))
 
 
 def peak(da: xr.DataArray, t_start: float = 0.0, t_end: float | None = None) -> xr.DataArray:
-    """max over the window of |da| (and over every dim but robot)."""
+    """max over the window of |da| (and over every dim but robot; NaN for an empty window)."""
     w = np.abs(window(da, t_start, t_end))
+    if w.sizes["time"] == 0:
+        return _empty(w, ["robot"])
     other = [d for d in w.dims if d != "robot"]
     return w.max(other)
 

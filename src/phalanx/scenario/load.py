@@ -92,8 +92,8 @@ def _split_path(key: str) -> list[str | int]:
     parts: list[str | int] = []
     for token in key.split("."):
         name, *indices = token.split("[")
-        if not name and not parts:
-            raise ValueError(f"malformed key {key!r}")
+        if not name.strip():
+            raise ValueError(f"malformed key {key!r} (empty name before '.' or '[')")
         if name:
             parts.append(name)
         for idx in indices:
@@ -157,26 +157,26 @@ def _did_you_mean(word: str, options) -> str:
     return f" (did you mean {close[0]!r}?)" if close else ""
 
 
-def _model_at(loc: tuple):
-    """The pydantic model class that owns the last key of `loc`, and the display loc
-    (discriminator tags of signal unions removed)."""
+def _walk(loc: tuple):
+    """Follow `loc` through the schema: (model class owning the last key or None, display loc).
+    Discriminator tags that pydantic adds for the signal unions are dropped from the display."""
     model: typing.Any = Scenario
     shown: list = []
-    for part in loc[:-1]:
-        shown.append(part)
+    for part in loc:
         if isinstance(part, int):
+            shown.append(part)
             continue
-        model = _unwrap(model)
-        if isinstance(model, dict):  # a discriminated union: `part` is the tag
-            model = model.get(part)
-            shown.pop()
+        tp = _unwrap(model)
+        if isinstance(tp, dict):  # a discriminated union: `part` is the tag
+            model = tp.get(part)
             continue
-        if model is None or not hasattr(model, "model_fields") or part not in model.model_fields:
-            return None, loc
-        model = model.model_fields[part].annotation
-    shown.append(loc[-1])
-    model = _unwrap(model)
-    return (model if hasattr(model, "model_fields") else None), tuple(shown)
+        shown.append(part)
+        if tp is None or not hasattr(tp, "model_fields") or part not in tp.model_fields:
+            model = None
+            continue
+        model = tp.model_fields[part].annotation
+    tp = _unwrap(model)
+    return (tp if hasattr(tp, "model_fields") else None), tuple(shown)
 
 
 def _unwrap(tp):
@@ -208,13 +208,13 @@ def _problems_from(exc: pydantic.ValidationError) -> list[Problem]:
         if err["type"] == "value_error" and isinstance(
             err.get("ctx", {}).get("error"), ScenarioConsistencyError
         ):
-            base = _format_loc(_model_at((*loc, "_"))[1][:-1]) if loc else ""
+            base = _format_loc(_walk(loc)[1]) if loc else ""
             for path, msg in err["ctx"]["error"].problems:
                 problems.append(Problem(f"{base}.{path}" if base else path, msg))
             continue
-        owner, shown = _model_at(loc) if loc else (None, loc)
-        path = _format_loc(shown)
+        path = _format_loc(_walk(loc)[1])
         if err["type"] == "extra_forbidden":
+            owner = _walk(loc[:-1])[0]
             options = list(owner.model_fields) if owner is not None else []
             msg = f"unknown key {loc[-1]!r}{_did_you_mean(loc[-1], options)}"
             if options:

@@ -178,7 +178,10 @@ class ControllerSpec(Strict):
 
 def _overrides_of(model: type[Strict], name: str) -> type[Strict]:
     """The same keys as `model`, each optional (None = take the scenario-wide value)."""
-    fields = {k: (f.annotation | None, None) for k, f in model.model_fields.items()}
+    fields = {
+        k: ((Annotated[f.annotation, *f.metadata] if f.metadata else f.annotation) | None, None)
+        for k, f in model.model_fields.items()
+    }
     return create_model(name, __base__=Strict, **fields)
 
 

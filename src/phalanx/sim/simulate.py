@@ -210,6 +210,12 @@ def simulate(
     pieces: list[Record] = []
     kept: list[np.ndarray] = []
     y, failure, steps, rejected = y0, None, 0, 0
+    if any(np.any(v) for v in _guard_violations(loop, y0, guards).values()):
+        # Already failed at t = 0: keep the initial sample and say why.
+        record0 = jax.tree.map(lambda a: np.asarray(a)[None], loop.record(jnp.asarray(0.0), y0))
+        probe = _ChunkOutput(record0, y0, np.asarray(0.0), np.asarray(0), np.asarray(True), 0, 0)
+        failure = _diagnose(loop, probe, 0.0, guards)
+        return Trajectory(ts[:1], record0, failure, 0, 0)
     for chunk in chunks:
         t_pad = np.full(width, chunk.t1)
         t_pad[: len(chunk.samples)] = ts[chunk.samples]
