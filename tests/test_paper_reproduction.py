@@ -68,7 +68,8 @@ def test_initial_errors_decay_within_a_few_seconds(sine):
 def test_attack_compensation_buys_at_least_5x(sine, sine_without_compensation):
     secure = formation_table(sine, t_start=10.0)
     frozen = formation_table(sine_without_compensation, t_start=10.0)
-    assert (sine_without_compensation.a_hat_v == 0).all()
+    frozen_ds = sine_without_compensation
+    assert (frozen_ds.a_hat_v.sel(robot=frozen_ds.robot[frozen_ds.leader >= 0]) == 0).all()
     for name in ("rms_e1", "rms_e2"):
         ratio = frozen[name] / secure[name]
         assert (ratio >= 5.0).all(), f"{name}: ratio {ratio.values}"

@@ -15,6 +15,7 @@ from typing import Annotated
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
 
 app = typer.Typer(
@@ -32,7 +33,7 @@ EXIT_NUMERICAL_FAILURE = 1
 
 
 def _fail(message: str, code: int = EXIT_BAD_INPUT) -> typer.Exit:
-    err_console.print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
+    err_console.print(f"[bold red]error:[/] {escape(message)}", highlight=False)
     return typer.Exit(code)
 
 
@@ -165,10 +166,10 @@ def validate(
         try:
             build(load_scenario(f, set_ or []))
         except ScenarioError as exc:
-            err_console.print(exc.render(), highlight=False, soft_wrap=True)
+            err_console.print(exc.render(), highlight=False, markup=False)
             failed = True
         except ValueError as exc:
-            err_console.print(f"{f}: {exc}", highlight=False, soft_wrap=True)
+            err_console.print(f"{f}: {exc}", highlight=False, markup=False)
             failed = True
         else:
             console.print(f"{f}: ok", highlight=False)

@@ -91,7 +91,7 @@ GAMMA_V = GAMMA_W = GAMMA_1 = GAMMA_2 = 5.0
 SIGMA_1 = SIGMA_2 = SIGMA_3 = SIGMA_4 = 0.002
 GAMMA_FILTER = np.array([0.01, 0.01])  # diagonal of Gamma
 EPS = 0.5
-B = 0.5 * np.array([[1.0, 1.0], [1.0, -1.0]])
+B = 0.5 * np.array([[1.0, 1.0], [1.0, -1.0]])  # only its inverse enters the law (23)
 B_INV = np.array([[1.0, 1.0], [1.0, -1.0]])
 
 # RBF network: centres on the lattice {-1, 0, 1}^6, width eta = 2.
@@ -361,6 +361,7 @@ def kink_functions() -> list:
 
 
 def _pose(y: np.ndarray, n: int) -> tuple[float, float, float]:
+    """(x, y, theta) of follower n."""
     o = follower_offset(n)
     return y[o], y[o + 1], y[o + 2]
 
@@ -471,6 +472,10 @@ def simulate_reference(
     "l", "psi", "e1", "e2", "e3", "a_hat_v", "a_hat_w" (T, 4) and "tau" (right, left),
     "rbf_out" (W_1.Phi, W_2.Phi), "alpha_f", "e4" (T, 4, 2). Extra keys: "phi", "theta_r"
     (T, 4), "alpha", "w_f" (T, 4, 2). ``compensate=False`` freezes a_hat at 0.
+
+    "psi" is phi + theta_i - theta_j as computed (not wrapped; phi uses atan2's principal
+    value); "e2" is wrap(psi - psi_d) into (-pi, pi]. ``restart_at_kinks``: see
+    `integrate_states`.
     """
     t_eval = np.asarray(t_eval, dtype=float)
     states, _ = integrate_states(
