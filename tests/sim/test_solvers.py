@@ -15,7 +15,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import phalanx._jax  # noqa: F401  (float64 for JAX)
-from phalanx.sim.simulate import plan_chunks, sample_times
+from phalanx.sim.simulate import plan_chunks, sample_times, segment_splits
 from phalanx.sim.solvers import RK4
 
 # ----------------------------------------------------------------------------------- RK4 order
@@ -98,8 +98,8 @@ def chunk_problems(draw):
     rate = draw(st.sampled_from([1.0, 7.3, 10.0, 100.0]))
     ts = sample_times(t_final, rate)
     t_final = float(ts[-1])
-    segments = draw(st.integers(1, 25))
-    splits = np.linspace(0.0, t_final, segments + 1)
+    segment = draw(st.floats(0.3, 40.0))
+    splits = np.concatenate([[0.0, t_final], segment_splits(t_final, segment)])
     # jumps: anywhere (also outside (0, t_final)), exactly at samples, at segment splits (0 and
     # t_final among them), one float either side of those, and duplicates
     anywhere = st.floats(-1.0, t_final + 1.0)
@@ -111,15 +111,15 @@ def chunk_problems(draw):
     jumps = draw(st.lists(anywhere | at_sample | at_split | beside, max_size=12))
     if jumps and draw(st.booleans()):
         jumps = jumps + jumps[:2]  # duplicates
-    return ts, np.array(jumps, dtype=np.float64), segments
+    return ts, np.array(jumps, dtype=np.float64), segment
 
 
 @settings(max_examples=300, deadline=None)
 @given(chunk_problems())
 def test_plan_chunks_properties(problem):
-    ts, jumps, segments = problem
+    ts, jumps, segment = problem
     t_final = float(ts[-1])
-    chunks = plan_chunks(ts, jumps, segments)
+    chunks = plan_chunks(ts, jumps, segment)
     inner = np.unique(jumps[(jumps > 0.0) & (jumps < t_final)])
 
     # tile [0, t_final]: contiguous, each boundary either shared or "one float before a jump"
@@ -139,7 +139,9 @@ def test_plan_chunks_properties(problem):
     # every discontinuity starts a chunk, and so does every segment split
     starts = {c.t0 for c in chunks}
     assert set(inner.tolist()) <= starts
-    assert set(np.linspace(0.0, t_final, segments + 1)[1:-1].tolist()) <= starts
+    splits = segment_splits(t_final, segment)
+    assert set(splits.tolist()) <= starts
+    np.testing.assert_allclose(np.diff(np.concatenate([[0.0], splits])), segment)
 
     # every sample index exactly once, in order, each inside its chunk's [t0, t1]
     idx = np.concatenate([c.samples for c in chunks])
@@ -151,7 +153,7 @@ def test_plan_chunks_properties(problem):
 
 def test_plan_chunks_worked_example():
     ts = np.linspace(0.0, 4.0, 9)  # 0, 0.5, ..., 4
-    chunks = plan_chunks(ts, np.array([1.0, 2.5, 0.0, 4.0, 7.0, 2.5]), segments=2)
+    chunks = plan_chunks(ts, np.array([1.0, 2.5, 0.0, 4.0, 7.0, 2.5]), segment=2.0)
     before = np.nextafter
     assert [(c.t0, c.t1) for c in chunks] == [
         (0.0, before(1.0, -np.inf)),

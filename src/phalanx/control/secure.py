@@ -17,6 +17,7 @@ import jax.numpy as jnp
 from jax import Array
 
 from ..formation.geometry import wrap_angle
+from .base import ControllerSignals, FollowerController, Measurement
 from .dsc import filter_rate
 from .rbf import CentreBasis, LatticeBasis
 
@@ -49,31 +50,6 @@ class SecureState(eqx.Module):
     W: Array  # RBFN weights (W_1, W_2), (2, N_h), eq. (24)
 
 
-class Measurement(NamedTuple):
-    """What follower j knows about itself, its sensor and its formation reference."""
-
-    l: Array  # eq. (1), measured by the sensor
-    phi: Array  # eq. (1), measured by the sensor
-    theta: Array  # own heading
-    velocity: Array  # own (v, omega)
-    d: Array  # sensor offset
-    l_d: Array
-    psi_d: Array
-    l_d_dot: Array
-    psi_d_dot: Array
-
-
-class SecureSignals(NamedTuple):
-    """Internal signals, recorded for the result (not used by the plant)."""
-
-    e1: Array
-    e2: Array
-    e3: Array
-    alpha: Array
-    e4: Array
-    rbf_out: Array
-
-
 class VirtualControl(NamedTuple):
     e1: Array
     e2: Array
@@ -81,7 +57,7 @@ class VirtualControl(NamedTuple):
     alpha: Array
 
 
-class SecureController(eqx.Module):
+class SecureController(FollowerController):
     """tau_j = -B^{-1} (W_hat^T Phi + k4 e4 + Lambda)  (eq. 23) with adaptation (18), (24)."""
 
     gains: SecureGains
@@ -131,7 +107,7 @@ class SecureController(eqx.Module):
 
     def __call__(
         self, state: SecureState, m: Measurement, received: Array
-    ) -> tuple[Array, SecureState, SecureSignals]:
+    ) -> tuple[Array, SecureState, ControllerSignals]:
         """Torque (right, left), the controller state's time derivative, recorded signals."""
         g = self.gains
         vc = self.virtual_control(state.theta_r, state.a_hat, m, received)
@@ -166,4 +142,16 @@ class SecureController(eqx.Module):
         leaks = jnp.stack([g.sigma_3, g.sigma_4])[:, None]
         W_dot = rates * phi_basis[None, :] * e4[:, None] - rates * leaks * state.W  # (24)
         state_dot = SecureState(theta_r=theta_r_dot, alpha_f=alpha_f_dot, a_hat=a_hat_dot, W=W_dot)
-        return tau, state_dot, SecureSignals(e1, e2, e3, alpha, e4, rbf_out)
+        signals = ControllerSignals(
+            e1=e1,
+            e2=e2,
+            e3=e3,
+            theta_r=state.theta_r,
+            a_hat=state.a_hat,
+            alpha=alpha,
+            alpha_f=state.alpha_f,
+            e4=e4,
+            rbf_out=rbf_out,
+            W_norm=jnp.linalg.norm(state.W, axis=-1),
+        )
+        return tau, state_dot, signals

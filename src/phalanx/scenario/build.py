@@ -13,22 +13,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..control.rbf import LatticeBasis
-from ..control.secure import SecureController, SecureGains
 from ..disturbances import WHEELS, Disturbances, WheelDisturbance
 from ..formation.reference import FormationReference
 from ..network.attacks import FIELDS, LinkAttack, NetworkAttacks
 from ..robots.dynamics import RobotParams
 from ..robots.leader import VelocityProfile
 from ..signals import Constant, Pulses, Signal, SignalSum, Sinusoid
-from ..sim.closed_loop import ClosedLoop, FleetState, initial_fleet_state
+from ..sim.closed_loop import ClosedLoop, ControllerGroup, FleetState, initial_fleet_state
 from ..sim.simulate import Guards, SolverSettings
-from .schema import ControllerSpec, RobotParamsSpec, Scenario
-
-_GAIN_KEYS = (
-    "k1", "k2", "k3", "k4", "gamma_v", "gamma_w", "gamma_1", "gamma_2",
-    "sigma_1", "sigma_2", "sigma_3", "sigma_4", "eps",
-)  # fmt: skip
+from .schema import RobotParamsSpec, Scenario
 
 
 @dataclass(frozen=True)
@@ -66,11 +59,6 @@ def _robot_params(scn: Scenario, robot) -> RobotParamsSpec:
     return scn.robot_params.model_copy(update=overrides)
 
 
-def controller_spec_of(scn: Scenario, robot) -> ControllerSpec:
-    overrides = {k: v for k, v in robot.controller.model_dump().items() if v is not None}
-    return ControllerSpec.model_validate({**scn.controller.model_dump(), **overrides})
-
-
 def build(scn: Scenario) -> BuiltScenario:
     ids = tuple(r.id for r in scn.robots)
     index = {rid: k for k, rid in enumerate(ids)}
@@ -89,23 +77,16 @@ def build(scn: Scenario) -> BuiltScenario:
     robots = RobotParams(
         **{k: stack([getattr(p, k) for p in params]) for k in RobotParams.__annotations__}
     )
-    ctrl_specs = [controller_spec_of(scn, r) for r in follower_robots]
-    levels = {tuple(c.rbf.levels) for c in ctrl_specs}
-    if len(levels) > 1:
-        raise ValueError("all followers must use the same RBF lattice levels (widths may differ)")
-    gains = SecureGains(
-        **{k: stack([getattr(c, k) for c in ctrl_specs]) for k in _GAIN_KEYS},
-        filter_time=stack([c.filter_time for c in ctrl_specs]),
+    groups: dict[tuple, list[int]] = {}  # group key -> follower slots
+    specs = [scn.controller_for(r.id) for r in follower_robots]
+    for slot_k, spec in enumerate(specs):
+        groups.setdefault(spec.group_key(), []).append(slot_k)
+    controllers = tuple(
+        ControllerGroup(
+            slots=tuple(slots), controller=type(specs[slots[0]]).build([specs[k] for k in slots])
+        )
+        for slots in groups.values()
     )
-    basis = LatticeBasis(
-        levels=stack([c.rbf.levels for c in ctrl_specs]),
-        width=stack([c.rbf.width for c in ctrl_specs]),
-        dim=6,
-    )
-    compensation = {c.attack_compensation for c in ctrl_specs}
-    if len(compensation) > 1:
-        raise ValueError("attack_compensation must be the same for every follower in this version")
-    controller = SecureController(gains, basis, attack_compensation=compensation.pop())
 
     def edge_value(rid: int, key: str) -> float:
         v = getattr(edges[rid], key)
@@ -151,7 +132,7 @@ def build(scn: Scenario) -> BuiltScenario:
         leader_motion=motion,
         attacks=attacks,
         disturbances=disturbances,
-        controller=controller,
+        controllers=controllers,
     )
     y0 = initial_fleet_state(
         loop,

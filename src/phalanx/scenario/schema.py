@@ -8,54 +8,17 @@ formation a tree. Angles may be written as numbers (radians) or as multiples of 
 from __future__ import annotations
 
 import math
-import re
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
+import pydantic
 from pydantic import (
-    AfterValidator,
-    BaseModel,
-    BeforeValidator,
-    ConfigDict,
     Field,
     create_model,
     model_validator,
 )
 
-_PI_EXPR = re.compile(
-    r"^\s*([+-]?)\s*(\d+(?:\.\d*)?|\.\d+)?\s*\*?\s*pi\s*(?:/\s*(\d+(?:\.\d*)?))?\s*$"
-)
-
-
-def _angle(value):
-    """Accept numbers and strings like 'pi/4', '-pi', '3*pi/4', '0.5pi'."""
-    if isinstance(value, str):
-        m = _PI_EXPR.match(value)
-        if not m:
-            raise ValueError(f"expected a number or a multiple of pi such as 'pi/4', got {value!r}")
-        sign = -1.0 if m.group(1) == "-" else 1.0
-        factor = float(m.group(2)) if m.group(2) else 1.0
-        divisor = float(m.group(3)) if m.group(3) else 1.0
-        if divisor == 0.0:
-            raise ValueError(f"division by zero in {value!r}")
-        return sign * factor * math.pi / divisor
-    return value
-
-
-def _finite(x: float) -> float:
-    if not math.isfinite(x):
-        raise ValueError("must be a finite number")
-    return x
-
-
-Finite = Annotated[float, Field(allow_inf_nan=True), AfterValidator(_finite)]
-Positive = Annotated[Finite, Field(gt=0)]
-NonNegative = Annotated[Finite, Field(ge=0)]
-Angle = Annotated[Finite, BeforeValidator(_angle)]
-Time = Annotated[float, Field(allow_inf_nan=True)]  # window edges may be +-inf
-
-
-class Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", strict=True, frozen=True, validate_default=True)
+from .controllers import CONTROLLER_KINDS, ControllerSpec, SecureSpec, merge_controller
+from .types import Angle, Finite, NonNegative, Positive, Strict, Time
 
 
 # ---------------------------------------------------------------- signals of time
@@ -131,7 +94,7 @@ SignalSpec = Annotated[
 ]
 
 
-# ---------------------------------------------------------------- robots
+# ------------------------------------------------- robots (controller kinds: controllers.py)
 class RobotParamsSpec(Strict):
     """Physical parameters (paper's reference [30]); SI units."""
 
@@ -147,35 +110,6 @@ class RobotParamsSpec(Strict):
     d2: NonNegative = 5.0
 
 
-class RBFSpec(Strict):
-    levels: list[Finite] = Field(default_factory=lambda: [-1.0, 0.0, 1.0], min_length=1)
-    width: Positive = 2.0
-
-
-class ControllerSpec(Strict):
-    """The secure controller's design parameters (Section 4)."""
-
-    kind: Literal["secure"] = "secure"
-    k1: Positive = 5.0
-    k2: Positive = 5.0
-    k3: Positive = 5.0
-    k4: Positive = 5.0
-    gamma_v: Positive = 5.0
-    gamma_w: Positive = 5.0
-    gamma_1: Positive = 5.0
-    gamma_2: Positive = 5.0
-    sigma_1: Positive = 0.002
-    sigma_2: Positive = 0.002
-    sigma_3: Positive = 0.002
-    sigma_4: Positive = 0.002
-    filter_time: Annotated[list[Positive], Field(min_length=2, max_length=2)] = Field(
-        default_factory=lambda: [0.01, 0.01]
-    )
-    eps: Positive = 0.5
-    attack_compensation: bool = True
-    rbf: RBFSpec = Field(default_factory=RBFSpec)
-
-
 def _overrides_of(model: type[Strict], name: str) -> type[Strict]:
     """The same keys as `model`, each optional (None = take the scenario-wide value)."""
     fields = {
@@ -186,7 +120,6 @@ def _overrides_of(model: type[Strict], name: str) -> type[Strict]:
 
 
 RobotParamsOverride = _overrides_of(RobotParamsSpec, "RobotParamsOverride")
-ControllerOverride = _overrides_of(ControllerSpec, "ControllerOverride")
 
 
 class RobotSpec(Strict):
@@ -196,7 +129,9 @@ class RobotSpec(Strict):
         default_factory=lambda: [0.0, 0.0]
     )
     params: RobotParamsOverride = Field(default_factory=lambda: RobotParamsOverride())
-    controller: ControllerOverride = Field(default_factory=lambda: ControllerOverride())
+    # a table of controller keys merged into the scenario-wide [controller] (a different `kind`
+    # replaces it); validated with the rest of the scenario
+    controller: dict[str, Any] = Field(default_factory=dict)
 
 
 class LeaderSpec(Strict):
@@ -255,7 +190,7 @@ class Scenario(Strict):
     description: str = ""
     sim: SimSpec = Field(default_factory=SimSpec)
     robot_params: RobotParamsSpec = Field(default_factory=RobotParamsSpec)
-    controller: ControllerSpec = Field(default_factory=ControllerSpec)
+    controller: ControllerSpec = Field(default_factory=SecureSpec)
     robots: list[RobotSpec] = Field(min_length=2)
     leader: LeaderSpec
     formation: FormationSpec
@@ -326,13 +261,47 @@ class Scenario(Strict):
             for rid in dspec.robots or []:
                 if rid not in parent:
                     problems.append((f"disturbances[{k}].robots", f"robot {rid} is not a follower"))
+        for k, robot in enumerate(self.robots):
+            if robot.controller:
+                try:
+                    self.controller_for(robot.id)
+                except pydantic.ValidationError as exc:
+                    for err in exc.errors(include_url=False):
+                        loc = _display_loc(err["loc"])
+                        problems.append((f"robots[{k}].controller{loc}", _message(err)))
         if problems:
             raise ScenarioConsistencyError(problems)
         return self
 
+    def controller_for(self, robot_id: int) -> ControllerSpec:
+        """The controller spec of one follower: [controller] merged with the robot's override."""
+        robot = next(r for r in self.robots if r.id == robot_id)
+        return merge_controller(self.controller, robot.controller)
+
     # convenience views used by the builder
     def parent_of(self) -> dict[int, int]:
         return {e.follower: e.leader for e in self.formation.edges}
+
+
+def _display_loc(loc) -> str:
+    """pydantic loc inside a controller table -> '.key[0].sub' (union tags dropped)."""
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        elif part not in CONTROLLER_KINDS:
+            out += f".{part}"
+    return out
+
+
+def _message(err) -> str:
+    if err["type"] == "extra_forbidden":
+        return f"unknown key {err['loc'][-1]!r}"
+    msg = err["msg"].removeprefix("Value error, ")
+    if err["type"] == "missing":
+        return "required key is missing"
+    given = err.get("input")
+    return msg if isinstance(given, dict | list) else f"{msg} (got {given!r})"
 
 
 class ScenarioConsistencyError(ValueError):

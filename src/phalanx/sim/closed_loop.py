@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from ..control.secure import Measurement, SecureController, SecureState
+from ..control.base import FollowerController, Measurement, Oracle
 from ..disturbances import Disturbances
 from ..formation.geometry import pair_geometry, wrap_angle
 from ..formation.reference import FormationReference
@@ -32,7 +32,7 @@ class FleetState(eqx.Module):
     leader_pose: Array  # (3,) the root leader's (x, y, theta)
     pose: Array  # (F, 3)
     velocity: Array  # (F, 2) (v, omega)
-    ctrl: SecureState  # leaves with a leading F axis
+    ctrl: tuple  # one state pytree per ControllerGroup, leaves with a leading group axis
 
 
 class Record(NamedTuple):
@@ -61,6 +61,13 @@ class Record(NamedTuple):
     received: Array  # (F, 3)
 
 
+class ControllerGroup(eqx.Module):
+    """Followers that run the same kind of controller, evaluated together under vmap."""
+
+    slots: tuple[int, ...] = eqx.field(static=True)  # follower slots (positions in `followers`)
+    controller: FollowerController  # leaves with a leading axis of len(slots)
+
+
 class _Evaluation(NamedTuple):
     derivative: FleetState
     record: Record
@@ -78,7 +85,7 @@ class ClosedLoop(eqx.Module):
     leader_motion: VelocityProfile
     attacks: NetworkAttacks
     disturbances: Disturbances
-    controller: SecureController  # leaves (F,) for gains
+    controllers: tuple[ControllerGroup, ...]  # together they cover every follower slot once
 
     @property
     def n_robots(self) -> int:
@@ -111,6 +118,8 @@ class ClosedLoop(eqx.Module):
         attack = self.attacks(t)
         received = transmitted + attack  # eq. (5)
         ref, ref_dot = self.reference(t)
+        n_f = len(self.followers)
+        oracle = Oracle(params=self.robots, tau_d=self.disturbances(t), transmitted=transmitted)
         m = Measurement(
             l=geom.l,
             phi=geom.phi,
@@ -121,19 +130,46 @@ class ClosedLoop(eqx.Module):
             psi_d=ref[:, 1],
             l_d_dot=ref_dot[:, 0],
             psi_d_dot=ref_dot[:, 1],
+            t=jnp.full((n_f,), t),
+            oracle=oracle,
         )
         return leader_vel, poses, velocities, geom, attack, received, m
 
-    def initial_controller_state(self, y: FleetState) -> SecureState:
+    def initial_controller_state(self, y: FleetState) -> tuple:
         """Controller states at t = 0 from the robots' initial poses and velocities."""
         *_, received, m = self._measure(jnp.asarray(0.0), y)
-        return jax.vmap(SecureController.initial_state)(self.controller, m, received)
+        states = []
+        for g in self.controllers:
+            idx = np.array(g.slots)
+            pick = jax.tree.map(lambda a, idx=idx: a[idx], (m, received))
+            states.append(jax.vmap(type(g.controller).initial_state)(g.controller, *pick))
+        return tuple(states)
+
+    def _control(self, y: FleetState, m: Measurement, received: Array):
+        """Every group's torques, state derivatives and signals, scattered to follower slots."""
+        tau = jnp.zeros((len(self.followers), 2))
+        signals, dots = None, []
+        for g, state in zip(self.controllers, y.ctrl, strict=True):
+            idx = np.array(g.slots)
+            m_g, rec_g = jax.tree.map(lambda a, idx=idx: a[idx], (m, received))
+            tau_g, dot_g, sig_g = jax.vmap(type(g.controller).__call__)(
+                g.controller, state, m_g, rec_g
+            )
+            tau = tau.at[idx].set(tau_g)
+            dots.append(dot_g)
+            if signals is None:
+                signals = jax.tree.map(
+                    lambda a: jnp.full((len(self.followers), *a.shape[1:]), jnp.nan, a.dtype),
+                    sig_g,
+                )
+            signals = jax.tree.map(
+                lambda full, part, idx=idx: full.at[idx].set(part), signals, sig_g
+            )
+        return tau, tuple(dots), signals
 
     def evaluate(self, t: Array, y: FleetState) -> _Evaluation:
         leader_vel, poses, velocities, geom, attack, received, m = self._measure(t, y)
-        tau, ctrl_dot, sig = jax.vmap(SecureController.__call__)(
-            self.controller, y.ctrl, m, received
-        )
+        tau, ctrl_dot, sig = self._control(y, m, received)
         tau_d = self.disturbances(t)
         derivative = FleetState(
             leader_pose=unicycle_rates(y.leader_pose, leader_vel),
@@ -153,13 +189,13 @@ class ClosedLoop(eqx.Module):
             e1=geom.l - m.l_d,
             e2=wrap_angle(geom.psi - ref_psi),  # true error (the controller's uses received theta)
             e3=sig.e3,
-            theta_r=y.ctrl.theta_r,
-            a_hat=y.ctrl.a_hat,
+            theta_r=sig.theta_r,
+            a_hat=sig.a_hat,
             alpha=sig.alpha,
-            alpha_f=y.ctrl.alpha_f,
+            alpha_f=sig.alpha_f,
             e4=sig.e4,
             rbf_out=sig.rbf_out,
-            W_norm=jnp.linalg.norm(y.ctrl.W, axis=-1),
+            W_norm=sig.W_norm,
             tau=tau,
             tau_d=tau_d,
             attack=attack,
@@ -175,12 +211,6 @@ class ClosedLoop(eqx.Module):
 
 
 def initial_fleet_state(loop: ClosedLoop, leader_pose: Array, poses: Array, velocities: Array):
-    """FleetState at t = 0 with the controller states of the paper's initialisation."""
-    ctrl_placeholder = SecureState(
-        theta_r=poses[:, 2],
-        alpha_f=jnp.zeros((len(loop.followers), 2)),
-        a_hat=jnp.zeros((len(loop.followers), 2)),
-        W=jnp.zeros((len(loop.followers), 2, loop.controller.basis.size)),
-    )
-    y = FleetState(leader_pose=leader_pose, pose=poses, velocity=velocities, ctrl=ctrl_placeholder)
-    return eqx.tree_at(lambda s: s.ctrl, y, loop.initial_controller_state(y))
+    """FleetState at t = 0 with each controller's own initialisation (alpha_f(0) = alpha(0))."""
+    y = FleetState(leader_pose=leader_pose, pose=poses, velocity=velocities, ctrl=())
+    return FleetState(leader_pose, poses, velocities, loop.initial_controller_state(y))

@@ -34,7 +34,9 @@ class SolverSettings:
     atol: float = 1e-8
     dt: float = 1e-3  # the step of fixed-step methods; the first trial step of adaptive ones
     max_steps: int = 2_000_000  # per chunk
-    segments: int = 20  # chunks for progress (plus one per discontinuity)
+    segment: float = 4.0  # [s] chunk length for progress and partial results (plus a chunk
+    # boundary at every discontinuity); fixed in simulated time, so a run's first T seconds do
+    # not depend on t_final
 
 
 @dataclasses.dataclass(frozen=True)
@@ -160,15 +162,15 @@ class Chunk(NamedTuple):
     samples: np.ndarray  # indices into the sample times
 
 
-def plan_chunks(ts: np.ndarray, jumps: np.ndarray, segments: int) -> list[Chunk]:
-    """Split [0, t_final] at every discontinuity and into `segments` equal parts (for progress
-    and for keeping partial results). A chunk that ends at a discontinuity ends one float
+def plan_chunks(ts: np.ndarray, jumps: np.ndarray, segment: float) -> list[Chunk]:
+    """Split [0, t_final] at every discontinuity and at every multiple of `segment` seconds (for
+    progress and for keeping partial results). A chunk that ends at a discontinuity ends one float
     before it, so no step ever evaluates the vector field on both sides of a jump (the same
     convention as diffrax's jump_ts); a sample belongs to the chunk whose [t0, next t0) holds it.
     """
     t_final = float(ts[-1])
     jumps = np.unique(jumps[(jumps > 0.0) & (jumps < t_final)])
-    splits = np.linspace(0.0, t_final, segments + 1)[1:-1]
+    splits = segment_splits(t_final, segment)
     starts = np.unique(np.concatenate([[0.0], jumps, splits]))
     chunks = []
     for k, t0 in enumerate(starts):
@@ -181,6 +183,12 @@ def plan_chunks(ts: np.ndarray, jumps: np.ndarray, segments: int) -> list[Chunk]
             idx = np.nonzero(ts >= t0)[0]
         chunks.append(Chunk(float(t0), t1, idx))
     return chunks
+
+
+def segment_splits(t_final: float, segment: float) -> np.ndarray:
+    """The multiples of `segment` strictly inside (0, t_final)."""
+    splits = np.arange(1, int(np.ceil(t_final / segment)) + 1) * segment
+    return splits[splits < t_final]
 
 
 def sample_times(t_final: float, rate: float) -> np.ndarray:
@@ -205,7 +213,7 @@ def simulate(
     or Ctrl-C ends the run early and the samples computed so far are returned.
     """
     ts = sample_times(t_final, sample_rate)
-    chunks = plan_chunks(ts, loop.discontinuities(), settings.segments)
+    chunks = plan_chunks(ts, loop.discontinuities(), settings.segment)
     width = max(len(c.samples) for c in chunks)
     pieces: list[Record] = []
     kept: list[np.ndarray] = []
@@ -284,11 +292,14 @@ def _result_text(code: int) -> str:
 
 
 def _first_nonfinite_robot(loop: ClosedLoop, y: FleetState) -> int | None:
-    per_follower = [
-        np.asarray(~jnp.isfinite(leaf)).reshape(len(loop.followers), -1).any(axis=1)
-        for leaf in (y.pose, y.velocity, *jax.tree.leaves(y.ctrl))
-    ]
-    bad = np.any(per_follower, axis=0)
+    n_f = len(loop.followers)
+    bad = np.zeros(n_f, bool)
+    for leaf in (y.pose, y.velocity):
+        bad |= np.asarray(~jnp.isfinite(leaf)).reshape(n_f, -1).any(axis=1)
+    for group, state in zip(loop.controllers, y.ctrl, strict=True):
+        for leaf in jax.tree.leaves(state):
+            rows = np.asarray(~jnp.isfinite(leaf)).reshape(len(group.slots), -1).any(axis=1)
+            bad[np.array(group.slots)] |= rows
     if bad.any():
         return int(np.array(loop.followers)[np.argmax(bad)])
     if not np.all(np.isfinite(np.asarray(y.leader_pose))):

@@ -1,0 +1,79 @@
+"""The interface every follower controller implements (secure, baselines).
+
+    controller.initial_state(m, received) -> state (a pytree)
+    controller(state, m, received) -> (tau, state_dot, ControllerSignals)
+
+`m` is what follower j measures about itself and its leader (plus its formation reference),
+`received` is what its leader transmitted as received, possibly corrupted (eq. 5). Controller
+states are integrated with the plant. `Measurement.oracle` carries the truth (plant parameters,
+disturbance, clean leader data) for the ideal `exact-model` baseline only; a realisable controller
+never reads it.
+"""
+
+from __future__ import annotations
+
+import abc
+from typing import NamedTuple
+
+import equinox as eqx
+import jax.numpy as jnp
+from jax import Array
+
+from ..robots.dynamics import RobotParams
+
+
+class Oracle(NamedTuple):
+    """Ground truth, available in simulation only."""
+
+    params: RobotParams  # the follower's true physical parameters
+    tau_d: Array  # (2,) the true disturbance torque now
+    transmitted: Array  # (3,) the leader's true (theta, v, omega), before any attack
+
+
+class Measurement(NamedTuple):
+    """What follower j knows about itself, its sensor and its formation reference."""
+
+    l: Array  # eq. (1), measured by the sensor
+    phi: Array  # eq. (1), measured by the sensor
+    theta: Array  # own heading
+    velocity: Array  # own (v, omega)
+    d: Array  # sensor offset
+    l_d: Array
+    psi_d: Array
+    l_d_dot: Array
+    psi_d_dot: Array
+    t: Array | float = 0.0
+    oracle: Oracle | None = None
+
+
+class ControllerSignals(NamedTuple):
+    """Internal signals recorded in the result; NaN where a controller has no such signal."""
+
+    e1: Array
+    e2: Array
+    e3: Array
+    theta_r: Array
+    a_hat: Array  # (2,)
+    alpha: Array  # (2,)
+    alpha_f: Array  # (2,)
+    e4: Array  # (2,)
+    rbf_out: Array  # (2,)
+    W_norm: Array  # (2,)
+
+
+def nan2() -> Array:
+    return jnp.full((2,), jnp.nan)
+
+
+class FollowerController(eqx.Module):
+    """Abstract base: one follower's controller; leaves may carry a leading follower axis."""
+
+    @abc.abstractmethod
+    def initial_state(self, m: Measurement, received: Array):
+        """The controller state at t = 0."""
+
+    @abc.abstractmethod
+    def __call__(
+        self, state, m: Measurement, received: Array
+    ) -> tuple[Array, object, ControllerSignals]:
+        """(torque (right, left), state time-derivative, recorded signals)."""
