@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import equinox as eqx
-import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
+from .network.attacks import sum_into
 from .signals import Signal
 
 WHEELS = ("right", "left")
@@ -27,10 +27,8 @@ class Disturbances(eqx.Module):
     n_followers: int = eqx.field(static=True)
 
     def __call__(self, t: Array) -> Array:
-        tau_d = jnp.zeros((self.n_followers, 2)) + 0.0 * t
-        for e in self.entries:
-            tau_d = tau_d.at[e.follower, e.wheel].add(e.signal(t))
-        return tau_d
+        targets = [(e.follower, e.wheel) for e in self.entries]
+        return sum_into(t, [e.signal for e in self.entries], targets, (self.n_followers, 2))
 
     def discontinuities(self) -> np.ndarray:
         parts = [e.signal.discontinuities() for e in self.entries]

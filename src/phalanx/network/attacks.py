@@ -35,14 +35,28 @@ class NetworkAttacks(eqx.Module):
 
     def __call__(self, t: Array) -> Array:
         """(n_followers, 3) false data on each follower's incoming link, fields as FIELDS."""
-        a = jnp.zeros((self.n_followers, len(FIELDS))) + 0.0 * t
-        for e in self.entries:
-            a = a.at[e.receiver, e.field].add(e.signal(t))
-        return a
+        targets = [(e.receiver, e.field) for e in self.entries]
+        shape = (self.n_followers, len(FIELDS))
+        return sum_into(t, [e.signal for e in self.entries], targets, shape)
 
     def discontinuities(self) -> np.ndarray:
         parts = [e.signal.discontinuities() for e in self.entries]
         return np.unique(np.concatenate(parts)) if parts else np.zeros(0)
+
+
+def sum_into(t: Array, signals, targets: list[tuple[int, int]], shape: tuple[int, int]) -> Array:
+    """An array of `shape` whose entry targets[k] is the sum of signals[k](t) aimed at it.
+
+    One matrix product with a constant 0/1 matrix instead of one scatter per entry: on XLA's CPU
+    backend every scatter is a separate kernel, and this runs in the innermost loop.
+    """
+    if not signals:
+        return jnp.zeros(shape) + 0.0 * t
+    values = jnp.stack([s(t) for s in signals])
+    placement = np.zeros((len(signals), shape[0] * shape[1]))
+    for k, (row, col) in enumerate(targets):
+        placement[k, row * shape[1] + col] = 1.0
+    return (values @ placement).reshape(shape)
 
 
 def received(transmitted: Array, attack: Array) -> Array:

@@ -101,18 +101,24 @@ class ClosedLoop(eqx.Module):
         ]
         return np.unique(np.concatenate(parts))
 
+    def _stacked_rows(self) -> np.ndarray:
+        """For each follower, its leader's row in concat([root, followers...])."""
+        row = {self.root: 0, **{k: 1 + s for s, k in enumerate(self.followers)}}
+        return np.array([row[k] for k in self.leaders])
+
     def _all(self, root_value: Array, follower_values: Array) -> Array:
-        """Scatter the root's and the followers' rows into one (N, ...) array."""
-        out = jnp.zeros((self.n_robots, *follower_values.shape[1:]), follower_values.dtype)
-        out = out.at[self.root].set(root_value)
-        return out.at[np.array(self.followers)].set(follower_values)
+        """The root's and the followers' rows as one (N, ...) array in robot-index order."""
+        stacked = jnp.concatenate([root_value[None], follower_values])
+        order = np.argsort(np.array([self.root, *self.followers]))
+        return stacked if np.all(order == np.arange(self.n_robots)) else stacked[order]
 
     def _measure(self, t: Array, y: FleetState):
         leader_vel = self.leader_motion(t)
+        rows = self._stacked_rows()
+        lead_pose = jnp.concatenate([y.leader_pose[None], y.pose])[rows]
+        lead_vel = jnp.concatenate([leader_vel[None], y.velocity])[rows]
         poses = self._all(y.leader_pose, y.pose)
         velocities = self._all(leader_vel, y.velocity)
-        idx = np.array(self.leaders)
-        lead_pose, lead_vel = poses[idx], velocities[idx]
         geom = pair_geometry(lead_pose, y.pose, self.sensor_offset)
         transmitted = jnp.concatenate([lead_pose[:, 2:3], lead_vel], axis=-1)
         attack = self.attacks(t)
@@ -150,11 +156,14 @@ class ClosedLoop(eqx.Module):
         tau = jnp.zeros((len(self.followers), 2))
         signals, dots = None, []
         for g, state in zip(self.controllers, y.ctrl, strict=True):
+            call = jax.vmap(type(g.controller).__call__)
+            if g.slots == tuple(range(len(self.followers))):  # one group: no gather/scatter
+                tau, dot_g, signals = call(g.controller, state, m, received)
+                dots.append(dot_g)
+                continue
             idx = np.array(g.slots)
             m_g, rec_g = jax.tree.map(lambda a, idx=idx: a[idx], (m, received))
-            tau_g, dot_g, sig_g = jax.vmap(type(g.controller).__call__)(
-                g.controller, state, m_g, rec_g
-            )
+            tau_g, dot_g, sig_g = call(g.controller, state, m_g, rec_g)
             tau = tau.at[idx].set(tau_g)
             dots.append(dot_g)
             if signals is None:

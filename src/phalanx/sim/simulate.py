@@ -21,6 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
+from ..formation.geometry import pair_geometry
 from .closed_loop import ClosedLoop, FleetState, Record
 from .solvers import ADAPTIVE_SOLVERS, FIXED_SOLVERS
 
@@ -77,9 +78,7 @@ class Trajectory(NamedTuple):
 
 def _guard_violations(loop: ClosedLoop, y: FleetState, guards: Guards):
     """Boolean arrays per guard (True = violated)."""
-    lead_poses = loop._all(y.leader_pose, y.pose)[np.array(loop.leaders)]
-    from ..formation.geometry import pair_geometry
-
+    lead_poses = jnp.concatenate([y.leader_pose[None], y.pose])[loop._stacked_rows()]
     geom = pair_geometry(lead_poses, y.pose, loop.sensor_offset)
     finite = jnp.stack([jnp.all(jnp.isfinite(leaf)) for leaf in jax.tree.leaves(y)])
     return {
