@@ -164,3 +164,83 @@ def test_pulses_vmapped_over_time():
     ts = jnp.array([0.5, 1.0, 1.7, 2.0, 2.6, 5.2])
     out = jax.vmap(PULSES.__call__)(ts)
     np.testing.assert_array_equal(np.asarray(out), [0.0, 2.0, 5.0, 3.0, 0.0, -1.0])
+
+
+# ------------------------------------------------------- step, ramp, pulse train, multisine
+from phalanx.formation.reference import FormationReference, ReferenceChange  # noqa: E402
+from phalanx.signals import MultiSine, PulseTrain, Ramp, SmoothStep, smoothstep  # noqa: E402
+
+
+def test_ramp_is_zero_before_start_and_linear_after():
+    r = Ramp(0.5, start=2.0, end=6.0)
+    assert value(r, 1.9) == 0.0
+    assert value(r, 2.0) == 0.0
+    assert value(r, 4.0) == pytest.approx(1.0, abs=1e-15)
+    assert value(r, 6.0) == 0.0  # end exclusive
+    assert list(r.discontinuities()) == [2.0, 6.0]
+
+
+def test_pulse_train_switches_exactly_at_its_reported_edges():
+    p = PulseTrain(0.7, period=0.3, width=0.1, start=1.0, end=3.0)
+    edges = p.discontinuities()
+    rises = 1.0 + 0.3 * np.arange(7)
+    np.testing.assert_array_equal(edges, np.unique(np.concatenate([rises, rises + 0.1, [3.0]])))
+    for rise in rises:
+        assert value(p, rise) == 0.7  # on from the rise (inclusive)
+        assert value(p, np.nextafter(rise, -np.inf)) == 0.0
+        assert value(p, rise + 0.1) == 0.0  # off from the fall
+        assert value(p, np.nextafter(rise + 0.1, -np.inf)) == 0.7
+    assert value(p, 0.99) == 0.0
+
+
+def test_pulse_train_needs_a_finite_end():
+    with pytest.raises(ValueError, match="finite end"):
+        PulseTrain(1.0, 1.0, 0.1, 0.0, np.inf)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 2**31), st.floats(0.0, 100.0))
+def test_multisine_is_bounded_by_the_sum_of_its_amplitudes(seed, t):
+    rng = np.random.default_rng(seed)
+    a = rng.uniform(0.0, 1.0, 5)
+    s = MultiSine(a, rng.uniform(0.0, 2.0, 5), rng.uniform(0.0, 6.3, 5))
+    assert abs(value(s, t)) <= a.sum() + 1e-12
+
+
+# ------------------------------------------------------------- smooth steps (transitions)
+def test_smoothstep_holds_its_end_values_and_is_c2():
+    assert float(smoothstep(-0.5)) == 0.0 and float(smoothstep(1.5)) == 1.0
+    assert float(smoothstep(0.5)) == 0.5
+    for x in (0.0, 1.0):  # first and second derivatives vanish at both ends
+        assert float(jax.grad(smoothstep)(x)) == 0.0
+        assert abs(float(jax.grad(jax.grad(smoothstep))(x))) < 1e-12
+    assert float(jax.grad(smoothstep)(0.5)) == pytest.approx(1.875, abs=1e-14)  # 30/16
+
+
+def test_smooth_step_keeps_its_final_value_after_end():
+    step = SmoothStep(-0.5, start=30.0, rise_end=40.0)
+    assert value(step, 29.0) == 0.0
+    assert value(step, 35.0) == pytest.approx(-0.25, abs=1e-15)
+    assert value(step, 40.0) == -0.5
+    assert value(step, 1e6) == -0.5
+    assert list(step.discontinuities()) == [30.0, 40.0]
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.floats(-2.0, 2.0), st.floats(0.0, 20.0), st.floats(0.5, 10.0), st.floats(-5.0, 40.0))
+def test_reference_derivative_is_the_analytic_derivative(delta, start, duration, t):
+    """What the controller receives as psi_d' (jax.jvp) is delta p'(s)/T, p' = 30 s^2 (1-s)^2."""
+    ref = FormationReference(
+        l_d=jnp.array([3.0, 2.0]),
+        psi_d=jnp.array([0.0, 0.25]),
+        changes=(ReferenceChange(1, 1, SmoothStep(delta, start, start + duration)),),
+    )
+    val, der = reference_at(ref, t)
+    s = min(max((t - start) / duration, 0.0), 1.0)
+    blend = 10 * s**3 - 15 * s**4 + 6 * s**5
+    assert float(val[1, 1]) == pytest.approx(0.25 + delta * blend, abs=1e-13)
+    assert float(der[1, 1]) == pytest.approx(delta * 30 * s**2 * (1 - s) ** 2 / duration, abs=1e-12)
+    assert float(der[0, 0]) == 0.0 and float(der[1, 0]) == 0.0 and float(val[0, 0]) == 3.0
+
+
+reference_at = eqx.filter_jit(lambda ref, t: ref(jnp.asarray(t, dtype=jnp.float64)))

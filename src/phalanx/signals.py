@@ -110,6 +110,107 @@ class Pulses(Signal):
         return [*times.tolist(), *(times + float(self.width)).tolist()]
 
 
+class Ramp(Signal):
+    """slope * (t - start) on [start, end)."""
+
+    slope: Array
+    start: Array
+    end: Array
+
+    def __init__(self, slope, start, end=np.inf):
+        self.slope, self.start, self.end = _arr(slope), _arr(start), _arr(end)
+
+    def active_value(self, t):
+        return self.slope * (t - self.start)
+
+    def breakpoints(self):
+        return []  # the kink at start is a window edge
+
+
+class PulseTrain(Signal):
+    """amplitude on [start + k period, start + k period + width), k = 0, 1, ..., inside
+    [start, end). `end` must be finite: every pulse edge is a discontinuity to report (the
+    builder passes min(end, t_final + period) for an endless train)."""
+
+    amplitude: Array
+    period: Array
+    width: Array
+    start: Array
+    end: Array
+
+    def __init__(self, amplitude, period, width, start, end):
+        if not math.isfinite(float(end)):
+            raise ValueError("a pulse train needs a finite end (its edges are discontinuities)")
+        self.amplitude, self.period, self.width = _arr(amplitude), _arr(period), _arr(width)
+        self.start, self.end = _arr(start), _arr(end)
+
+    def active_value(self, t):
+        # the pulse k with start + period k <= t, its rise computed exactly as breakpoints() does
+        # (not with a float modulo), so the value switches precisely at the reported edges
+        k = jnp.floor((t - self.start) / self.period)
+        k = jnp.where(t < self.start + self.period * k, k - 1.0, k)
+        k = jnp.where(t >= self.start + self.period * (k + 1.0), k + 1.0, k)
+        rise = self.start + self.period * k
+        return jnp.where(t < rise + self.width, self.amplitude, 0.0)
+
+    def breakpoints(self):
+        start, end = float(self.start), float(self.end)
+        period, width = float(self.period), float(self.width)
+        rises = start + period * np.arange(math.ceil((end - start) / period))
+        return [*rises.tolist(), *(rises + width).tolist()]
+
+
+class MultiSine(Signal):
+    """sum_k amplitudes[k] sin(2 pi frequencies[k] t + phases[k]) on [start, end); Hz."""
+
+    amplitudes: Array
+    frequencies: Array
+    phases: Array
+    start: Array
+    end: Array
+
+    def __init__(self, amplitudes, frequencies, phases, start=-np.inf, end=np.inf):
+        self.amplitudes, self.frequencies = _arr(amplitudes), _arr(frequencies)
+        self.phases, self.start, self.end = _arr(phases), _arr(start), _arr(end)
+
+    def active_value(self, t):
+        arg = 2.0 * jnp.pi * self.frequencies * t + self.phases
+        return jnp.sum(self.amplitudes * jnp.sin(arg))
+
+    def breakpoints(self):
+        return []
+
+
+def smoothstep(s: Array) -> Array:
+    """The quintic smoothstep 10 s^3 - 15 s^4 + 6 s^5 on [0, 1], held at 0 and 1 outside: the
+    lowest-degree polynomial blend whose first and second derivatives vanish at both ends (C2)."""
+    s = jnp.clip(s, 0.0, 1.0)
+    return s * s * s * (10.0 + s * (-15.0 + 6.0 * s))
+
+
+class SmoothStep(Signal):
+    """A C2 transition: 0 before `start`, delta * smoothstep((t - start) / (rise_end - start))
+    during the rise, and delta from `rise_end` on (the window is [start, inf), so the final value
+    is held; it is not zeroed at rise_end). Value, first and second derivative are continuous;
+    the third jumps at start and rise_end, which are reported as discontinuities so that the
+    solver restarts there (harmless: a chunk boundary)."""
+
+    delta: Array
+    rise_end: Array
+    start: Array
+    end: Array
+
+    def __init__(self, delta, start, rise_end):
+        self.delta, self.start, self.rise_end = _arr(delta), _arr(start), _arr(rise_end)
+        self.end = _arr(np.inf)
+
+    def active_value(self, t):
+        return self.delta * smoothstep((t - self.start) / (self.rise_end - self.start))
+
+    def breakpoints(self):
+        return [float(self.rise_end)]
+
+
 class SignalSum(eqx.Module):
     """The sum of several signals (an empty sum is zero)."""
 

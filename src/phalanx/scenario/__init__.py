@@ -6,6 +6,7 @@ from .load import (
     bundled_description,
     bundled_names,
     load_scenario,
+    resolve,
     scenario_to_toml,
     validate_scenario,
 )
@@ -19,6 +20,7 @@ __all__ = [
     "bundled_description",
     "bundled_names",
     "load_scenario",
+    "resolve",
     "scenario_to_toml",
     "validate_scenario",
 ]

@@ -14,13 +14,24 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..disturbances import WHEELS, Disturbances, WheelDisturbance
-from ..formation.reference import FormationReference
+from ..formation.reference import FormationReference, ReferenceChange
 from ..network.attacks import FIELDS, LinkAttack, NetworkAttacks
 from ..robots.dynamics import RobotParams
 from ..robots.leader import VelocityProfile
-from ..signals import Constant, Pulses, Signal, SignalSum, Sinusoid
+from ..signals import (
+    Constant,
+    MultiSine,
+    Pulses,
+    PulseTrain,
+    Ramp,
+    Signal,
+    SignalSum,
+    Sinusoid,
+    SmoothStep,
+)
 from ..sim.closed_loop import ClosedLoop, ControllerGroup, FleetState, initial_fleet_state
 from ..sim.simulate import Guards, SolverSettings
+from .load import resolve
 from .schema import RobotParamsSpec, Scenario
 
 
@@ -42,16 +53,37 @@ class BuiltScenario:
         return tuple(self.robot_ids[k] for k in self.loop.followers)
 
 
-def build_signal(spec) -> Signal:
+def build_signal(spec, t_final: float) -> Signal:
+    """The engine signal of a resolved signal spec (no `random`: see load.resolve). `t_final`
+    bounds an endless pulse train, whose edges must be listed as discontinuities."""
     window = dict(start=spec.start, end=spec.end)
-    if spec.kind == "constant":
+    if spec.kind in ("constant", "step"):
         return Constant(spec.value, **window)
+    if spec.kind == "ramp":
+        return Ramp(spec.slope, **window)
     if spec.kind in ("sine", "cosine"):
         phase = spec.phase + (math.pi / 2 if spec.kind == "cosine" else 0.0)
         return Sinusoid(spec.amplitude, spec.hz, phase=phase, offset=spec.offset, **window)
     if spec.kind == "pulses":
         return Pulses(spec.times, spec.values, spec.width, **window)
-    raise ValueError(f"unknown signal kind {spec.kind!r}")
+    if spec.kind == "pulse_train":
+        # identical on [0, t_final]: the train is cut one period after the run ends
+        end = min(spec.end, t_final + spec.period)
+        return PulseTrain(spec.amplitude, spec.period, spec.width, spec.start, end)
+    if spec.kind == "multisine":
+        return MultiSine(spec.amplitudes, spec.frequencies, spec.phases, **window)
+    raise ValueError(f"signal kind {spec.kind!r} must be resolved before build")
+
+
+def reference_parts(value) -> tuple[float, list[SmoothStep]]:
+    """A reference of the file (a number, a transition or a list of them) as the engine's
+    constant plus smooth steps: value(t) = from_0 + sum_k (to_k - from_k) smoothstep_k(t), which
+    is the chained transitions because each starts where the previous one ended."""
+    if isinstance(value, float | int):
+        return float(value), []
+    chain = value if isinstance(value, list) else [value]
+    steps = [SmoothStep(tr.to - tr.from_, tr.start, tr.end) for tr in chain]
+    return chain[0].from_, steps
 
 
 def _robot_params(scn: Scenario, robot) -> RobotParamsSpec:
@@ -60,6 +92,8 @@ def _robot_params(scn: Scenario, robot) -> RobotParamsSpec:
 
 
 def build(scn: Scenario) -> BuiltScenario:
+    """The engine objects of `resolve(scn)`: BuiltScenario.scenario is the resolved scenario."""
+    scn = resolve(scn)
     ids = tuple(r.id for r in scn.robots)
     index = {rid: k for k, rid in enumerate(ids)}
     parent = scn.parent_of()
@@ -88,18 +122,25 @@ def build(scn: Scenario) -> BuiltScenario:
         for slots in groups.values()
     )
 
-    def edge_value(rid: int, key: str) -> float:
+    def edge_value(rid: int, key: str):
         v = getattr(edges[rid], key)
         return getattr(scn.formation, key) if v is None else v
 
+    constants: dict[str, list[float]] = {"l_d": [], "psi_d": []}
+    changes = []
+    for slot_k, k in enumerate(followers):
+        for quantity, key in enumerate(("l_d", "psi_d")):
+            constant, steps = reference_parts(edge_value(ids[k], key))
+            constants[key].append(constant)
+            changes += [ReferenceChange(slot_k, quantity, step) for step in steps]
     reference = FormationReference(
-        l_d=stack([edge_value(ids[k], "l_d") for k in followers]),
-        psi_d=stack([edge_value(ids[k], "psi_d") for k in followers]),
+        l_d=stack(constants["l_d"]), psi_d=stack(constants["psi_d"]), changes=tuple(changes)
     )
     sensor_offset = stack([edge_value(ids[k], "sensor_offset") for k in followers])
+    t_final = scn.sim.t_final
     motion = VelocityProfile(
-        v=SignalSum(tuple(build_signal(s) for s in scn.leader.v)),
-        omega=SignalSum(tuple(build_signal(s) for s in scn.leader.omega)),
+        v=SignalSum(tuple(build_signal(s, t_final) for s in scn.leader.v)),
+        omega=SignalSum(tuple(build_signal(s, t_final) for s in scn.leader.omega)),
     )
     attack_entries = []
     for a in scn.attacks:
@@ -110,7 +151,7 @@ def build(scn: Scenario) -> BuiltScenario:
         )
         for rid in sorted(receivers):
             attack_entries.append(
-                LinkAttack(slot[rid], FIELDS.index(a.field), build_signal(a.signal))
+                LinkAttack(slot[rid], FIELDS.index(a.field), build_signal(a.signal, t_final))
             )
     attacks = NetworkAttacks(tuple(attack_entries), len(followers))
     dist_entries = []
@@ -118,7 +159,9 @@ def build(scn: Scenario) -> BuiltScenario:
         targets = dspec.robots if dspec.robots is not None else [ids[k] for k in followers]
         for rid in targets:
             dist_entries.append(
-                WheelDisturbance(slot[rid], WHEELS.index(dspec.wheel), build_signal(dspec.signal))
+                WheelDisturbance(
+                    slot[rid], WHEELS.index(dspec.wheel), build_signal(dspec.signal, t_final)
+                )
             )
     disturbances = Disturbances(tuple(dist_entries), len(followers))
 

@@ -6,15 +6,23 @@ from __future__ import annotations
 import difflib
 import math
 import tomllib
+import types
 import typing
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
+import numpy as np
 import pydantic
 import tomli_w
 
-from .schema import Scenario, ScenarioConsistencyError
+from ..robots.leader import waypoint_profile
+from .schema import (
+    Distribution,
+    RobotParamsSpec,
+    Scenario,
+    ScenarioConsistencyError,
+)
 
 
 @dataclass(frozen=True)
@@ -159,7 +167,13 @@ def _did_you_mean(word: str, options) -> str:
 
 def _walk(loc: tuple):
     """Follow `loc` through the schema: (model class owning the last key or None, display loc).
-    Discriminator tags that pydantic adds for the signal unions are dropped from the display."""
+    Tags that pydantic adds to locations inside tagged unions are dropped from the display."""
+    tp, shown = _walk_type(loc)
+    return (tp if hasattr(tp, "model_fields") else None), shown
+
+
+def _walk_type(loc: tuple):
+    """(the unwrapped type at `loc`, a {tag: member} dict for a tagged union; display loc)."""
     model: typing.Any = Scenario
     shown: list = []
     for part in loc:
@@ -167,38 +181,70 @@ def _walk(loc: tuple):
             shown.append(part)
             continue
         tp = _unwrap(model)
-        if isinstance(tp, dict):  # a discriminated union: `part` is the tag
-            model = tp.get(part)
+        if isinstance(tp, dict) and part in tp:  # a tagged union: `part` is the tag
+            model = tp[part]
             continue
         shown.append(part)
         if tp is None or not hasattr(tp, "model_fields") or part not in tp.model_fields:
             model = None
             continue
         model = tp.model_fields[part].annotation
-    tp = _unwrap(model)
-    return (tp if hasattr(tp, "model_fields") else None), tuple(shown)
+    return _unwrap(model), tuple(shown)
 
 
 def _unwrap(tp):
-    """Strip Annotated / Optional / list wrappers; a union of models becomes {tag: model}."""
+    """Strip Annotated / Optional / list wrappers; a union of models becomes {tag: member}, with
+    the tags pydantic puts in error locations (a signal's `kind`, or the `Tag` of a union chosen
+    by value shape, schema.tagged)."""
     while True:
         origin = typing.get_origin(tp)
         if origin is typing.Annotated:
             tp = typing.get_args(tp)[0]
         elif origin in (list, tuple):
             tp = typing.get_args(tp)[0]
-        elif origin in (typing.Union, getattr(__import__("types"), "UnionType", None)):
+        elif origin in (typing.Union, types.UnionType):
             args = [a for a in typing.get_args(tp) if a is not type(None)]
+            tags = dict(_tag_of(a) for a in args)
+            tags.pop(None, None)
+            if tags:
+                return tags
             models = [a for a in args if hasattr(a, "model_fields")]
-            if len(models) > 1:
-                return {
-                    typing.get_args(m.model_fields["kind"].annotation)[0]: m
-                    for m in models
-                    if "kind" in m.model_fields
-                }
             tp = models[0] if models else args[0]
         else:
             return tp
+
+
+def _tag_of(member) -> tuple:
+    """(tag, type) of one member of a tagged union, (None, None) if it has no tag."""
+    if typing.get_origin(member) is typing.Annotated:
+        for meta in typing.get_args(member)[1:]:
+            if isinstance(meta, pydantic.Tag):
+                return meta.tag, typing.get_args(member)[0]
+        return _tag_of(typing.get_args(member)[0])
+    fields = getattr(member, "model_fields", {})
+    if "kind" in fields:
+        return typing.get_args(fields["kind"].annotation)[0], member
+    return None, None
+
+
+def _key_names(model) -> list[str]:
+    """The file's key names of a model (aliases such as `from` included)."""
+    return [f.alias or k for k, f in model.model_fields.items()]
+
+
+def _tag_message(err) -> str:
+    """A table whose tag (`kind`, `dist`) is missing or unknown; lists the tags allowed there."""
+    tags = _walk_type(tuple(err["loc"]))[0]
+    key = "dist" if err.get("ctx", {}).get("discriminator") == "by_dist()" else "kind"
+    allowed = [t for t in (tags if isinstance(tags, dict) else {}) if t not in _SHAPE_TAGS]
+    if err["type"] == "union_tag_not_found":
+        return f"missing key {key!r} (one of: {', '.join(allowed)})"
+    what = "distribution" if key == "dist" else "kind"
+    listed = ", ".join(repr(t) for t in allowed)
+    return f"unknown {what} {err['ctx']['tag']!r}; expected one of {listed}"
+
+
+_SHAPE_TAGS = ("number", "list", "none", "table")  # schema.tagged's tags for non-tables
 
 
 def _problems_from(exc: pydantic.ValidationError) -> list[Problem]:
@@ -210,23 +256,20 @@ def _problems_from(exc: pydantic.ValidationError) -> list[Problem]:
         ):
             base = _format_loc(_walk(loc)[1]) if loc else ""
             for path, msg in err["ctx"]["error"].problems:
-                problems.append(Problem(f"{base}.{path}" if base else path, msg))
+                joined = f"{base}{path}" if path.startswith("[") else f"{base}.{path}"
+                problems.append(Problem(joined if base else path, msg))
             continue
         path = _format_loc(_walk(loc)[1])
         if err["type"] == "extra_forbidden":
             owner = _walk(loc[:-1])[0]
-            options = list(owner.model_fields) if owner is not None else []
+            options = _key_names(owner) if owner is not None else []
             msg = f"unknown key {loc[-1]!r}{_did_you_mean(loc[-1], options)}"
             if options:
                 msg += f"; allowed: {', '.join(options)}"
         elif err["type"] == "missing":
             msg = "required key is missing"
-        elif err["type"] == "union_tag_invalid":
-            msg = (
-                f"unknown kind {err['ctx']['tag']!r}; expected one of {err['ctx']['expected_tags']}"
-            )
-        elif err["type"] == "union_tag_not_found":
-            msg = "missing key 'kind' (one of: constant, sine, cosine, pulses)"
+        elif err["type"] in ("union_tag_invalid", "union_tag_not_found"):
+            msg = _tag_message(err)
         else:
             msg = err["msg"]
             if msg.startswith("Value error, "):
@@ -263,9 +306,124 @@ def validate_scenario(data: dict, source: str = "<scenario>") -> Scenario:
 
 
 def scenario_to_toml(scenario: Scenario) -> str:
-    """The fully resolved scenario (every default filled in) as TOML."""
-    data = scenario.model_dump(mode="python", exclude_none=True)
+    """The fully resolved scenario (every default filled in, every random quantity drawn, see
+    `resolve`) as TOML: plain numbers that re-run bit for bit."""
+    data = resolve(scenario).model_dump(mode="python", exclude_none=True, by_alias=True)
     return tomli_w.dumps(_toml_safe(data))
+
+
+# --------------------------------------------------------------------- resolution
+def resolve(scenario: Scenario) -> Scenario:
+    """The same scenario with plain numbers only: robot parameter distributions sampled,
+    `random` signals drawn (as the equivalent `multisine`) and a waypoint path turned into the
+    leader's (v, omega) signals. A pure function of the scenario: every draw comes from a numpy
+    Generator seeded by (sim.seed, what is drawn), so adding a robot or an attack does not change
+    the other draws. Idempotent; `build` and `scenario_to_toml` call it."""
+    data = scenario.model_dump(mode="python", exclude_none=True, by_alias=True)
+    changed = _resolve_params(scenario, data)
+    changed |= _resolve_signals(scenario, data)
+    changed |= _resolve_path(scenario, data)
+    return validate_scenario(data, scenario.name) if changed else scenario
+
+
+def rng_for(seed: int, *labels: int | str) -> np.random.Generator:
+    """A Generator for one named random quantity: labels are ints or strings (as UTF-8 bytes)."""
+    entropy = [seed] + [
+        lab if isinstance(lab, int) else int.from_bytes(lab.encode(), "little") for lab in labels
+    ]
+    return np.random.default_rng(np.random.SeedSequence(entropy))
+
+
+def _draw(dist, support, rng: np.random.Generator) -> float:
+    """One sample; a normal is truncated to the admissible range by rejection (deterministic:
+    the same stream; the mean is admissible, so each draw is accepted with probability >= 1/2)."""
+    if dist.dist == "uniform":
+        low, high = dist.support
+        return float(rng.uniform(low, high))
+    for _ in range(1000):
+        x = float(rng.normal(dist.mean, dist.std))
+        if support.admits(x):
+            return x
+    raise RuntimeError("unreachable: 1000 rejected draws of a truncated normal")
+
+
+def _resolve_params(scn: Scenario, data: dict) -> bool:
+    """Each follower draws every distribution-valued parameter (its own or the scenario-wide
+    one) from (seed, 'param', robot id, name); the drawn numbers become its `params`, and the
+    scenario-wide entry becomes the distribution's centre (used by no follower)."""
+    changed = False
+    for k, robot in enumerate(scn.robots):
+        for name in RobotParamsSpec.model_fields:
+            own = getattr(robot.params, name)
+            value = own if own is not None else getattr(scn.robot_params, name)
+            if not isinstance(value, Distribution):
+                continue
+            if robot.id == scn.leader.robot:  # kinematic: its parameters are not used
+                sample = value.centre if own is not None else None
+            else:
+                rng = rng_for(scn.sim.seed, "param", robot.id, name)
+                sample = _draw(value, RobotParamsSpec.support(name), rng)
+            if sample is not None:
+                data["robots"][k].setdefault("params", {})[name] = sample
+            changed = True
+    for name in RobotParamsSpec.model_fields:
+        value = getattr(scn.robot_params, name)
+        if isinstance(value, Distribution):
+            data["robot_params"][name] = value.centre
+    return changed
+
+
+def _signal_slots(data: dict):
+    """(key path, parent container, key) of every signal in the scenario data."""
+    leader = data["leader"]
+    for field in ("v", "omega"):
+        for i in range(len(leader.get(field, []))):
+            yield f"leader.{field}[{i}]", leader[field], i
+    for group in ("attacks", "disturbances"):
+        for i, entry in enumerate(data.get(group, [])):
+            yield f"{group}[{i}].signal", entry, "signal"
+
+
+def _resolve_signals(scn: Scenario, data: dict) -> bool:
+    changed = False
+    for path, parent, key in _signal_slots(data):
+        if parent[key]["kind"] == "random":
+            parent[key] = _multisine(parent[key], rng_for(scn.sim.seed, "signal", path))
+            changed = True
+    return changed
+
+
+def _multisine(spec: dict, rng: np.random.Generator) -> dict:
+    """A `random` signal drawn: one frequency uniform in each of `components` equal sub-bands
+    of [0, cutoff] (spread over the band), phases uniform in [0, 2 pi), amplitudes positive
+    weights uniform in [0.5, 1] scaled so that they sum to `bound`, hence |a(t)| <= bound."""
+    n, cutoff, bound = spec["components"], spec["cutoff"], spec["bound"]
+    frequencies = cutoff * (np.arange(n) + rng.uniform(size=n)) / n
+    phases = rng.uniform(0.0, 2.0 * math.pi, size=n)
+    weights = rng.uniform(0.5, 1.0, size=n)
+    return {
+        "kind": "multisine",
+        "amplitudes": (bound * weights / weights.sum()).tolist(),
+        "frequencies": frequencies.tolist(),
+        "phases": phases.tolist(),
+        "start": spec["start"],
+        "end": spec["end"],
+    }
+
+
+def _resolve_path(scn: Scenario, data: dict) -> bool:
+    """A waypoint path becomes v = speed on [0, arrival) and one constant omega per arc."""
+    path = scn.leader.path
+    if path is None:
+        return False
+    arcs, arrival = waypoint_profile(path.points, path.speed, path.turn_radius)
+    leader = data["leader"]
+    del leader["path"]
+    leader["v"] = [{"kind": "constant", "value": path.speed, "start": 0.0, "end": arrival}]
+    leader["omega"] = [
+        {"kind": "constant", "value": arc.omega, "start": arc.start, "end": arc.end} for arc in arcs
+    ]
+    return True
 
 
 def _toml_safe(obj):

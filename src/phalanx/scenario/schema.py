@@ -8,15 +8,21 @@ formation a tree. Angles may be written as numbers (radians) or as multiples of 
 from __future__ import annotations
 
 import math
+import typing
 from typing import Annotated, Any, Literal
 
 import pydantic
 from pydantic import (
+    AfterValidator,
+    BeforeValidator,
+    Discriminator,
     Field,
+    Tag,
     create_model,
     model_validator,
 )
 
+from ..robots.leader import initial_heading, waypoint_problems
 from .controllers import CONTROLLER_KINDS, ControllerSpec, SecureSpec, merge_controller
 from .types import Angle, Finite, NonNegative, Positive, Strict, Time
 
@@ -38,6 +44,22 @@ class _Windowed(Strict):
 class ConstantSignal(_Windowed):
     kind: Literal["constant"]
     value: Finite
+
+
+class StepSignal(_Windowed):
+    """value from `start` on (until `end`, if given): a constant with a mandatory finite start."""
+
+    kind: Literal["step"]
+    value: Finite
+    start: Finite
+
+
+class RampSignal(_Windowed):
+    """slope (t - start) from `start` on (until `end`, if given)."""
+
+    kind: Literal["ramp"]
+    slope: Finite
+    start: Finite
 
 
 class _Periodic(_Windowed):
@@ -89,37 +111,199 @@ class PulseSignal(_Windowed):
         return self
 
 
-SignalSpec = Annotated[
-    ConstantSignal | SineSignal | CosineSignal | PulseSignal, Field(discriminator="kind")
-]
+class PulseTrainSignal(_Windowed):
+    """amplitude on [start + k period, start + k period + width), k = 0, 1, ..., until `end`."""
+
+    kind: Literal["pulse_train"]
+    amplitude: Finite
+    period: Positive
+    width: Positive
+    start: Finite = 0.0
+
+    @model_validator(mode="after")
+    def _shorter_than_period(self):
+        if not self.width < self.period:
+            raise ValueError(f"width ({self.width}) must be shorter than period ({self.period})")
+        return self
 
 
-# ------------------------------------------------- robots (controller kinds: controllers.py)
+class MultiSineSignal(_Windowed):
+    """sum_k amplitudes[k] sin(2 pi frequencies[k] t + phases[k]); what `random` resolves to."""
+
+    kind: Literal["multisine"]
+    amplitudes: Annotated[list[Finite], Field(min_length=1)]
+    frequencies: Annotated[list[NonNegative], Field(min_length=1, description="[Hz]")]
+    phases: Annotated[list[Angle], Field(min_length=1)]
+
+    @model_validator(mode="after")
+    def _same_length(self):
+        n = {len(self.amplitudes), len(self.frequencies), len(self.phases)}
+        if len(n) != 1:
+            raise ValueError(
+                f"amplitudes ({len(self.amplitudes)}), frequencies ({len(self.frequencies)}) "
+                f"and phases ({len(self.phases)}) differ in length"
+            )
+        return self
+
+
+class RandomSignal(_Windowed):
+    """Bounded, band-limited noise: `components` sinusoids of random frequency (<= cutoff [Hz]),
+    phase and amplitude with sum of |amplitudes| = bound, so |a(t)| <= bound. Drawn from sim.seed
+    and the signal's key path by `resolve`, which replaces it with the equivalent `multisine`."""
+
+    kind: Literal["random"]
+    bound: Positive
+    cutoff: Annotated[Positive, Field(description="[Hz]")]
+    components: Annotated[int, Field(gt=0, le=1000)] = 8
+
+
+SIGNAL_MODELS = (
+    ConstantSignal, StepSignal, RampSignal, SineSignal, CosineSignal, PulseSignal,
+    PulseTrainSignal, MultiSineSignal, RandomSignal,
+)  # fmt: skip
+SIGNAL_KINDS = tuple(typing.get_args(m.model_fields["kind"].annotation)[0] for m in SIGNAL_MODELS)
+SignalSpec = Annotated[typing.Union[SIGNAL_MODELS], Field(discriminator="kind")]  # noqa: UP007
+
+
+# ------------------------------------------- values that may be a number or a table (tagged)
+def _shape(tag_key: str | None):
+    """A pydantic discriminator: numbers are tagged 'number', lists 'list', None 'none', tables
+    by their `tag_key` entry (missing: no tag, reported as a missing key), or 'table' if
+    `tag_key` is None."""
+
+    def shape(value):
+        if isinstance(value, dict):
+            return value.get(tag_key) if tag_key else "table"
+        if isinstance(value, pydantic.BaseModel):
+            return getattr(value, tag_key) if tag_key else "table"
+        if isinstance(value, list | tuple):
+            return "list"
+        return "none" if value is None else "number"
+
+    shape.__name__ = f"by_{tag_key or 'shape'}"
+    return shape
+
+
+def tagged(tag_key: str | None, optional: bool, **members):
+    """Union of `members` ({tag: type}) chosen by value shape; `optional` adds None."""
+    items = [Annotated[tp, Tag(tag)] for tag, tp in members.items()]
+    if optional:
+        items.append(Annotated[None, Tag("none")])
+    return Annotated[typing.Union[tuple(items)], Discriminator(_shape(tag_key))]  # noqa: UP007
+
+
+# --------------------------------------------------------- robot parameters, with uncertainty
+class UniformDist(Strict):
+    """Uniform on [low, high], or on nominal (1 -+ relative)."""
+
+    dist: Literal["uniform"]
+    low: Finite | None = None
+    high: Finite | None = None
+    nominal: Finite | None = None
+    relative: Annotated[Positive | None, Field(lt=1)] = None
+
+    @model_validator(mode="after")
+    def _one_form(self):
+        bounds = self.low is not None or self.high is not None
+        rel = self.nominal is not None or self.relative is not None
+        if (
+            bounds == rel
+            or (bounds and None in (self.low, self.high))
+            or None in ((self.nominal, self.relative) if rel else ())
+        ):
+            raise ValueError("give either low and high, or nominal and relative")
+        low, high = self.support
+        if not low < high:
+            raise ValueError(f"low ({low}) must be below high ({high})")
+        return self
+
+    @property
+    def support(self) -> tuple[float, float]:
+        if self.low is not None:
+            return self.low, self.high
+        a, b = self.nominal * (1 - self.relative), self.nominal * (1 + self.relative)
+        return min(a, b), max(a, b)
+
+    @property
+    def centre(self) -> float:
+        low, high = self.support
+        return self.nominal if self.nominal is not None else 0.5 * (low + high)
+
+
+class NormalDist(Strict):
+    """Normal(mean, std) truncated to the parameter's admissible range (rejection sampling)."""
+
+    dist: Literal["normal"]
+    mean: Finite
+    std: Positive
+
+    @property
+    def support(self) -> tuple[float, float]:
+        return self.mean, math.inf  # the mean must be admissible: see _admissible
+
+    @property
+    def centre(self) -> float:
+        return self.mean
+
+
+Distribution = UniformDist | NormalDist
+
+
+class Support(typing.NamedTuple):
+    """Admissible range of a physical parameter: > 0 (strict) or >= 0."""
+
+    strict: bool
+
+    def admits(self, x: float) -> bool:
+        return x > 0.0 if self.strict else x >= 0.0
+
+    def check(self, value):
+        """A distribution must put all its mass on admissible values (uniform: low; normal: the
+        mean, the normal being truncated there), so that every draw is a valid parameter."""
+        if isinstance(value, UniformDist | NormalDist):
+            low = value.support[0]
+            if not self.admits(low):
+                what = "low end of the range" if value.dist == "uniform" else "mean"
+                bound = "greater than 0" if self.strict else "at least 0"
+                raise ValueError(f"the {what} ({low:g}) must be {bound}")
+        return value
+
+
+def param(strict: bool, optional: bool = False):
+    number = Positive if strict else NonNegative
+    support = Support(strict)
+    union = tagged("dist", optional, number=number, uniform=UniformDist, normal=NormalDist)
+    return Annotated[union, AfterValidator(support.check), support]
+
+
 class RobotParamsSpec(Strict):
-    """Physical parameters (paper's reference [30]); SI units."""
+    """Physical parameters (paper's reference [30]); SI units. Each may be a distribution,
+    sampled by `resolve` (from sim.seed, the robot id and the parameter name)."""
 
-    R: Positive = 0.75
-    r: Positive = 0.15
-    c: NonNegative = 0.3
-    m_b: Positive = 30.0
-    m_w: Positive = 1.0
-    J_c: Positive = 15.625
-    J_w: Positive = 0.005
-    J_m: NonNegative = 0.0025
-    d1: NonNegative = 5.0
-    d2: NonNegative = 5.0
+    R: param(True) = 0.75
+    r: param(True) = 0.15
+    c: param(False) = 0.3
+    m_b: param(True) = 30.0
+    m_w: param(True) = 1.0
+    J_c: param(True) = 15.625
+    J_w: param(True) = 0.005
+    J_m: param(False) = 0.0025
+    d1: param(False) = 5.0
+    d2: param(False) = 5.0
 
-
-def _overrides_of(model: type[Strict], name: str) -> type[Strict]:
-    """The same keys as `model`, each optional (None = take the scenario-wide value)."""
-    fields = {
-        k: ((Annotated[f.annotation, *f.metadata] if f.metadata else f.annotation) | None, None)
-        for k, f in model.model_fields.items()
-    }
-    return create_model(name, __base__=Strict, **fields)
+    @classmethod
+    def support(cls, name: str) -> Support:
+        return next(m for m in cls.model_fields[name].metadata if isinstance(m, Support))
 
 
-RobotParamsOverride = _overrides_of(RobotParamsSpec, "RobotParamsOverride")
+RobotParamsOverride = create_model(
+    "RobotParamsOverride",
+    __base__=Strict,
+    **{
+        k: (param(RobotParamsSpec.support(k).strict, optional=True), None)
+        for k in RobotParamsSpec.model_fields
+    },
+)
 
 
 class RobotSpec(Strict):
@@ -134,23 +318,114 @@ class RobotSpec(Strict):
     controller: dict[str, Any] = Field(default_factory=dict)
 
 
+# ---------------------------------------------------------------------------- leader motion
+Point = Annotated[list[Finite], Field(min_length=2, max_length=2)]
+
+
+class WaypointPath(Strict):
+    """Straight segments between `points`, joined by circular arcs of `turn_radius`, driven at
+    constant `speed`; `resolve` turns it into the (v, omega) signals (robots/leader.py)."""
+
+    kind: Literal["waypoints"]
+    points: Annotated[list[Point], Field(min_length=2)]
+    speed: Positive
+    turn_radius: Positive
+
+    @model_validator(mode="after")
+    def _feasible(self):
+        problems = waypoint_problems(self.points, self.turn_radius)
+        if problems:
+            raise ScenarioConsistencyError(problems)
+        return self
+
+
 class LeaderSpec(Strict):
     robot: Annotated[int, Field(ge=0)]
     v: list[SignalSpec] = Field(default_factory=list)
     omega: list[SignalSpec] = Field(default_factory=list)
+    path: WaypointPath | None = None
+
+    @model_validator(mode="after")
+    def _one_motion(self):
+        if self.path is not None and (self.v or self.omega):
+            raise ValueError("give either path or the v/omega signals, not both")
+        return self
+
+
+# ------------------------------------------------------------------------------- formation
+class _Transition(Strict):
+    """A C2-smooth change of a reference from `from` to `to` over [start, end] (a quintic
+    smoothstep, signals.SmoothStep); before `start` the value is `from`, after `end` it is `to`."""
+
+    from_: Annotated[Finite, Field(alias="from")]
+    to: Finite
+    start: Finite
+    end: Finite
+
+    @model_validator(mode="after")
+    def _window(self):
+        if not self.start < self.end:
+            raise ValueError(f"start ({self.start}) must be before end ({self.end})")
+        return self
+
+
+class LengthTransition(_Transition):
+    from_: Annotated[Positive, Field(alias="from")]
+    to: Positive
+
+
+class AngleTransition(_Transition):
+    from_: Annotated[Angle, Field(alias="from")]
+    to: Angle
+
+
+def _chained(transitions: list):
+    """A list of transitions must be in time order, not overlapping, and continuous (each starts
+    from where the previous one ended), so the reference is one C2 function of time."""
+    problems = []
+    for k in range(1, len(transitions)):
+        prev, cur = transitions[k - 1], transitions[k]
+        if cur.start < prev.end:
+            problems.append(
+                (
+                    f"[{k}].start",
+                    f"starts ({cur.start}) before transition {k - 1} ends ({prev.end})",
+                )
+            )
+        if cur.from_ != prev.to:
+            problems.append(
+                (
+                    f"[{k}].from",
+                    f"must equal the previous transition's to ({prev.to}): the "
+                    "reference would jump",
+                )
+            )
+    if problems:
+        raise ScenarioConsistencyError(problems)
+    return transitions
+
+
+def reference(transition: type[_Transition], number, optional: bool):
+    """A reference value: a number, one transition (a table) or a list of transitions."""
+    chain = Annotated[list[transition], Field(min_length=1), AfterValidator(_chained)]
+    return tagged(None, optional, number=number, table=transition, list=chain)
+
+
+LengthRef = reference(LengthTransition, Positive, optional=False)
+AngleRef = reference(AngleTransition, Angle, optional=False)
 
 
 class EdgeSpec(Strict):
     leader: Annotated[int, Field(ge=0)]
     follower: Annotated[int, Field(ge=0)]
-    l_d: Positive | None = None
-    psi_d: Angle | None = None
+    l_d: reference(LengthTransition, Positive, optional=True) = None
+    psi_d: reference(AngleTransition, Angle, optional=True) = None
     sensor_offset: Positive | None = None
 
 
 class FormationSpec(Strict):
-    l_d: Positive = 3.0
-    psi_d: Angle = 0.0
+    l_d: LengthRef = 3.0
+    psi_d: AngleRef = 0.0
     sensor_offset: Positive = 0.3
     edges: list[EdgeSpec] = Field(min_length=1)
 
@@ -168,6 +443,10 @@ class DisturbanceSpec(Strict):
     signal: SignalSpec
 
 
+# dt <= STABLE_STEP[solver] * min(filter_time) for the fixed-step methods (see _step_size_problems)
+STABLE_STEP = {"rk4": 2.5, "heun": 1.8, "euler": 1.8}
+
+
 class SimSpec(Strict):
     t_final: Positive = 80.0
     sample_rate: Positive = 100.0
@@ -182,6 +461,13 @@ class SimSpec(Strict):
     max_position: Positive = 1e5
 
 
+def _secure_by_default(value):
+    """A [controller] table without `kind` is the paper's secure controller."""
+    if isinstance(value, dict) and "kind" not in value:
+        return {"kind": "secure", **value}
+    return value
+
+
 class Scenario(Strict):
     """A complete scenario: robots, formation, leader motion, network attacks, disturbances,
     controllers and simulation settings."""
@@ -190,7 +476,9 @@ class Scenario(Strict):
     description: str = ""
     sim: SimSpec = Field(default_factory=SimSpec)
     robot_params: RobotParamsSpec = Field(default_factory=RobotParamsSpec)
-    controller: ControllerSpec = Field(default_factory=SecureSpec)
+    controller: Annotated[ControllerSpec, BeforeValidator(_secure_by_default)] = Field(
+        default_factory=SecureSpec
+    )
     robots: list[RobotSpec] = Field(min_length=2)
     leader: LeaderSpec
     formation: FormationSpec
@@ -269,9 +557,57 @@ class Scenario(Strict):
                     for err in exc.errors(include_url=False):
                         loc = _display_loc(err["loc"])
                         problems.append((f"robots[{k}].controller{loc}", _message(err)))
+        problems += self._leader_start_problems(index=ids)
+        problems += self._step_size_problems()
         if problems:
             raise ScenarioConsistencyError(problems)
         return self
+
+    def _leader_start_problems(self, index: list[int]) -> list[tuple[str, str]]:
+        """A waypoint path is open loop (eq. 2 integrates it from the leader's initial pose), so
+        the root leader must start on it: at points[0], facing points[1]."""
+        path = self.leader.path
+        if path is None or self.leader.robot not in index:
+            return []
+        k = index.index(self.leader.robot)
+        x, y, theta = self.robots[k].pose
+        heading = initial_heading(path.points)
+        (px, py) = path.points[0]
+        turn = math.remainder(theta - heading, 2.0 * math.pi)
+        if math.hypot(x - px, y - py) > 1e-6 or abs(turn) > 1e-6:
+            return [
+                (
+                    f"robots[{k}].pose",
+                    f"the root leader follows leader.path, so it must start at points[0] facing "
+                    f"points[1]: pose = [{px!r}, {py!r}, {heading!r}]",
+                )
+            ]
+        return []
+
+    def _step_size_problems(self) -> list[tuple[str, str]]:
+        """A fixed-step method must be stable on the fastest mode of the closed loop, the DSC
+        filter Gamma alpha_f' + alpha_f = alpha (eq. 11), eigenvalue -1/tau: explicit RK4 is stable
+        for dt/tau <= 2.785 and Euler and Heun for dt/tau <= 2 on the negative real axis; we ask
+        for a 10 % margin (STABLE_STEP). Adaptive methods choose their own step."""
+        factor = STABLE_STEP.get(self.sim.solver)
+        if factor is None:
+            return []
+        followers = [r for r in self.robots if r.id != self.leader.robot]
+        try:
+            taus = [min(self.controller_for(r.id).filter_time) for r in followers]
+        except pydantic.ValidationError:
+            return []  # reported as a controller problem
+        tau = min(taus, default=math.inf)
+        if self.sim.dt > factor * tau:
+            return [
+                (
+                    "sim.dt",
+                    f"{self.sim.dt:g} s is too large for the fixed-step solver "
+                    f"{self.sim.solver!r}: it must be at most {factor:g} x the smallest "
+                    f"controller filter_time ({tau:g} s), i.e. {factor * tau:g} s",
+                )
+            ]
+        return []
 
     def controller_for(self, robot_id: int) -> ControllerSpec:
         """The controller spec of one follower: [controller] merged with the robot's override."""
