@@ -384,3 +384,32 @@ def test_no_arguments_shows_help(runner):
     result = invoke(runner)
     assert "run" in result.output and "validate" in result.output
     assert "Traceback" not in result.output
+
+
+# --------------------------------------------------------------------- metrics, compare (issue 4)
+def test_metrics_command_prints_the_extended_metrics(runner, long_run):
+    out, _ = long_run
+    result = runner.invoke(app, ["metrics", str(out / "result.nc")], env={"COLUMNS": "400"})
+    assert result.exit_code == 0, (result.output, result.exception)
+    for header in ("IAE e1", "ITAE e2", "settling e1", "ult. bound e2", "effort", "TV(tau)/s",
+                   "HF power tau", "a_hat_v / bound"):  # fmt: skip
+        assert header in result.stdout, header
+    lines = result.stdout.splitlines()
+    assert any(line.strip().startswith("mean") for line in lines)
+    assert any(line.strip().startswith("max") for line in lines)
+
+
+@pytest.mark.parametrize("kind", ["kinematic", "exact-model", "sliding-mode", "dsc-rbfn"])
+def test_validate_every_controller_kind_by_set(runner, kind):
+    result = invoke(runner, "validate", "paper-sine", "--set", f'controller={{kind="{kind}"}}')
+    assert result.exit_code == 0, result.output
+    assert result.stdout.strip() == "paper-sine: ok"
+
+
+def test_validate_bad_baseline_gains_name_the_key_path(runner):
+    result = invoke(
+        runner, "validate", "paper-sine",
+        "--set", 'robots[2].controller={kind="sliding-mode", phi_s=-1}',
+    )  # fmt: skip
+    assert result.exit_code == 2
+    assert "paper-sine: robots[2].controller.phi_s: Input should be greater than 0" in result.stderr

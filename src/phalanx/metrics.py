@@ -55,3 +55,236 @@ def formation_table(ds: xr.Dataset, t_start: float = 10.0) -> xr.Dataset:
             "peak_tau": peak(f.tau),
         }
     )
+
+
+# ----------------------------------------------------------------- comparison metrics
+# Integrals use the trapezoidal rule over the window's samples; every function keeps all dims
+# but `time` (and the ones it documents as reduced). Formulas: docs/results.md, "Metrics".
+
+
+def _integrate(da: xr.DataArray) -> xr.DataArray:
+    """Trapezoidal integral over time (0 for a single sample; NaN for an empty window)."""
+    if da.sizes["time"] == 0:
+        return _empty(da, [d for d in da.dims if d != "time"])
+    if da.sizes["time"] == 1:
+        return (da * 0.0).isel(time=0, drop=True)
+    return da.integrate("time")
+
+
+def iae(da: xr.DataArray, t_start: float = 0.0, t_end: float | None = None) -> xr.DataArray:
+    """Integral of absolute error: int_W |e(t)| dt."""
+    return _integrate(np.abs(window(da, t_start, t_end)))
+
+
+def itae(da: xr.DataArray, t_start: float = 0.0, t_end: float | None = None) -> xr.DataArray:
+    """Integral of time-weighted absolute error: int_W t |e(t)| dt (t the absolute run time)."""
+    w = np.abs(window(da, t_start, t_end))
+    return _integrate(w * w.time)
+
+
+def settling_time(
+    da: xr.DataArray,
+    band: float,
+    t_start: float = 0.0,
+    t_end: float | None = None,
+    hold: float = 0.0,
+) -> xr.DataArray:
+    """First time after which |e| stays <= band up to the end of the window: the sample time
+    after the last sample outside the band; the window's first sample time if none is
+    outside. NaN (not settled) if the last sample is outside, or if the error has not stayed
+    in the band for at least `hold` seconds before the end of the window (an error that keeps
+    leaving the band is not "settled at 79.7 s" of an 80 s run)."""
+    w = np.abs(window(da, t_start, t_end))
+    if w.sizes["time"] == 0:
+        return _empty(w, [d for d in w.dims if d != "time"])
+    t = w.time.values
+    outside = (w > band).transpose("time", ...).values
+    n = len(t)
+    # index of the last sample outside the band (-1: none)
+    last = np.where(outside.any(0), n - 1 - np.argmax(outside[::-1], axis=0), -1)
+    idx = last + 1
+    ts = np.where(idx < n, t[np.minimum(idx, n - 1)], np.nan)
+    ts = np.where(t[-1] - ts >= hold - 1e-12, ts, np.nan)
+    rest = [d for d in w.dims if d != "time"]
+    return xr.DataArray(ts, dims=rest, coords={d: w[d] for d in rest})
+
+
+def ultimate_bound(da: xr.DataArray, tail: float = 0.25) -> xr.DataArray:
+    """Steady-state ultimate bound: max |e| over the last `tail` fraction of the run,
+    t >= t_last - tail (t_last - t_0)."""
+    t0, t1 = float(da.time[0]), float(da.time[-1])
+    w = np.abs(window(da, t1 - tail * (t1 - t0)))
+    return w.max("time")
+
+
+def control_effort(
+    tau: xr.DataArray, t_start: float = 0.0, t_end: float | None = None
+) -> xr.DataArray:
+    """int_W |tau(t)|^2 dt = int_W (tau_right^2 + tau_left^2) dt  [N^2 m^2 s]."""
+    return _integrate((window(tau, t_start, t_end) ** 2).sum("wheel"))
+
+
+def total_variation_rate(
+    da: xr.DataArray, t_start: float = 0.0, t_end: float | None = None, dim: str = "wheel"
+) -> xr.DataArray:
+    """Chattering as total variation per second: (1/|W|) sum_k sum_dim |x(t_{k+1}) - x(t_k)|,
+    |W| the window length. A smooth signal of amplitude A and frequency f gives 4 A f per
+    component; a chattering one a multiple of it."""
+    w = window(da, t_start, t_end)
+    if w.sizes["time"] < 2:
+        return _empty(w, [d for d in w.dims if d not in ("time", dim)])
+    tv = np.abs(w.diff("time"))
+    if dim in tv.dims:
+        tv = tv.sum(dim)
+    return tv.sum("time") / (float(w.time[-1]) - float(w.time[0]))
+
+
+def _spectrum(da: xr.DataArray, t_start: float, t_end: float | None, dim: str | None):
+    """(frequencies [Hz], power per frequency summed over `dim`, as an array (..., freq))."""
+    w = window(da, t_start, t_end)
+    rest = [d for d in w.dims if d not in ("time", dim)]
+    x = w.transpose(*rest, *([dim] if dim in w.dims else []), "time").values
+    x = x - x.mean(-1, keepdims=True)
+    dt = float(np.median(np.diff(w.time.values)))
+    power = np.abs(np.fft.rfft(x, axis=-1)) ** 2
+    if dim in w.dims:
+        power = power.sum(-2)
+    freqs = np.fft.rfftfreq(x.shape[-1], dt)
+    return freqs, power, rest, w
+
+
+def high_frequency_fraction(
+    da: xr.DataArray,
+    cutoff: float = 1.0,
+    t_start: float = 0.0,
+    t_end: float | None = None,
+    dim: str | None = "wheel",
+) -> xr.DataArray:
+    """Fraction of the signal's power (mean removed, summed over `dim`) at frequencies above
+    `cutoff` [Hz]: sum_{f > cutoff} |X(f)|^2 / sum_{f > 0} |X(f)|^2, X the discrete Fourier
+    transform over the window. 0 for a signal slower than the cutoff, -> 1 for chattering."""
+    w = window(da, t_start, t_end)
+    rest = [d for d in w.dims if d not in ("time", dim)]
+    if w.sizes["time"] < 4:
+        return _empty(w, rest)
+    freqs, power, rest, w = _spectrum(da, t_start, t_end, dim)
+    total = power[..., freqs > 0].sum(-1)
+    high = power[..., freqs > cutoff].sum(-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        frac = np.where(total > 0, high / total, 0.0)
+    return xr.DataArray(frac, dims=rest, coords={d: w[d] for d in rest})
+
+
+def dominant_frequency(
+    da: xr.DataArray,
+    cutoff: float = 1.0,
+    t_start: float = 0.0,
+    t_end: float | None = None,
+    dim: str | None = "wheel",
+) -> xr.DataArray:
+    """Frequency [Hz] of the largest spectral peak above `cutoff` (where chattering lives)."""
+    w = window(da, t_start, t_end)
+    rest = [d for d in w.dims if d not in ("time", dim)]
+    if w.sizes["time"] < 4:
+        return _empty(w, rest)
+    freqs, power, rest, w = _spectrum(da, t_start, t_end, dim)
+    hi = freqs > cutoff
+    if not hi.any():
+        return _empty(w, rest)
+    f = freqs[hi][np.argmax(power[..., hi], axis=-1)]
+    return xr.DataArray(f, dims=rest, coords={d: w[d] for d in rest})
+
+
+def attack_bound(ds: xr.Dataset, var: str) -> xr.DataArray:
+    """The true attack bound of eq. (5) on a link: max over the run of |attack_v| or
+    |attack_w| (`var`), per robot."""
+    return np.abs(ds[var]).max("time")
+
+
+def estimate_ratio(ds: xr.Dataset, channel: str = "v") -> xr.DataArray:
+    """max_t a_hat(t) / max_t |a(t)|: how far the secure controller's attack-bound estimate of
+    eq. (18) overshoots the true bound (1 = exact; NaN without an estimate or an attack)."""
+    est = ds[f"a_hat_{'v' if channel == 'v' else 'w'}"].max("time")
+    bound = attack_bound(ds, f"attack_{'v' if channel == 'v' else 'w'}")
+    return est / bound.where(bound > 0)
+
+
+COMPARISON_COLUMNS = {
+    # name: (label, unit)
+    "rms_e1": ("RMS |e1|", "m"),
+    "iae_e1": ("IAE e1", "m s"),
+    "itae_e1": ("ITAE e1", "m s^2"),
+    "peak_e1": ("peak |e1|", "m"),
+    "rms_e2": ("RMS |e2|", "rad"),
+    "iae_e2": ("IAE e2", "rad s"),
+    "itae_e2": ("ITAE e2", "rad s^2"),
+    "peak_e2": ("peak |e2|", "rad"),
+    "settle_e1": ("settling e1", "s"),
+    "settle_e2": ("settling e2", "s"),
+    "ub_e1": ("ult. bound e1", "m"),
+    "ub_e2": ("ult. bound e2", "rad"),
+    "effort": ("effort", "N^2 m^2 s"),
+    "peak_tau": ("peak |tau|", "N m"),
+    "tv_tau": ("TV(tau)/s", "N m/s"),
+    "hf_tau": ("HF power tau", "1"),
+    "f_tau": ("f_dom tau", "Hz"),
+    "hf_omega": ("HF power omega", "1"),
+    "a_hat_v_max": ("max a_hat_v", "m/s"),
+    "a_v_bound": ("max |a_v|", "m/s"),
+    "a_hat_v_ratio": ("a_hat_v / bound", "1"),
+    "a_hat_w_max": ("max a_hat_w", "rad/s"),
+    "a_w_bound": ("max |a_w|", "rad/s"),
+    "a_hat_w_ratio": ("a_hat_w / bound", "1"),
+}
+
+
+def comparison_table(
+    ds: xr.Dataset,
+    t_start: float = 10.0,
+    band: float = 0.05,
+    tail: float = 0.25,
+    cutoff: float = 1.0,
+) -> xr.Dataset:
+    """Every comparison metric per follower (docs/results.md, "Metrics").
+
+    Tracking (rms, iae, itae, peak of e1, e2) and chattering (tv, hf, f_dom) over t >= t_start;
+    settling times to |e| <= band over the whole run (NaN unless the error then stays in the
+    band for at least the last `tail` of the run); ultimate bounds over the last `tail` of
+    the run; effort and peak torque over the whole run; attack-bound estimates over the run."""
+    f = followers(ds)
+    out = {}
+    for e in ("e1", "e2"):
+        out[f"rms_{e}"] = rms(f[e], t_start)
+        out[f"iae_{e}"] = iae(f[e], t_start)
+        out[f"itae_{e}"] = itae(f[e], t_start)
+        out[f"peak_{e}"] = peak(f[e], t_start)
+    t0, t1 = float(ds.time[0]), float(ds.time[-1])
+    for e in ("e1", "e2"):
+        out[f"settle_{e}"] = settling_time(f[e], band, hold=tail * (t1 - t0))
+    for e in ("e1", "e2"):
+        out[f"ub_{e}"] = ultimate_bound(f[e], tail)
+    out["effort"] = control_effort(f.tau)
+    out["peak_tau"] = peak(f.tau)
+    out["tv_tau"] = total_variation_rate(f.tau, t_start)
+    out["hf_tau"] = high_frequency_fraction(f.tau, cutoff, t_start)
+    out["f_tau"] = dominant_frequency(f.tau, cutoff, t_start)
+    out["hf_omega"] = high_frequency_fraction(f.omega, cutoff, t_start, dim=None)
+    for ch, a in (("v", "v"), ("w", "w")):
+        out[f"a_hat_{ch}_max"] = f[f"a_hat_{ch}"].max("time")
+        out[f"a_{ch}_bound"] = attack_bound(f, f"attack_{a}")
+        out[f"a_hat_{ch}_ratio"] = estimate_ratio(f, ch)
+    table = xr.Dataset(
+        {k: v.drop_vars([c for c in v.coords if c != "robot"]) for k, v in out.items()}
+    )
+    for k, (label, unit) in COMPARISON_COLUMNS.items():
+        table[k].attrs.update(long_name=label, units=unit)
+    table.attrs.update(t_start=t_start, band=band, tail=tail, cutoff=cutoff)
+    return table
+
+
+def formation_summary(table: xr.Dataset) -> xr.Dataset:
+    """Formation rows of a per-follower table: mean and max over the followers (NaN-aware)."""
+    return xr.concat(
+        [table.mean("robot", keep_attrs=True), table.max("robot", keep_attrs=True)],
+        dim=xr.DataArray(["mean", "max"], dims="stat", name="stat"),
+    )

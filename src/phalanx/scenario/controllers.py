@@ -15,9 +15,18 @@ import numpy as np
 from pydantic import Field
 
 from ..control.base import FollowerController
+from ..control.baselines import (
+    ExactModelController,
+    KinematicController,
+    KinematicGains,
+    NominalModel,
+    SlidingModeController,
+    SlidingModeGains,
+)
 from ..control.rbf import LatticeBasis
 from ..control.secure import SecureController, SecureGains
-from .types import Finite, Positive, Strict
+from ..robots.dynamics import PAPER_ROBOT, RobotParams
+from .types import Finite, NonNegative, Positive, Strict
 
 
 def stack(values) -> jnp.ndarray:
@@ -90,9 +99,139 @@ class DscRbfnSpec(SecureSpec):
         return False
 
 
-CONTROLLER_SPECS = (SecureSpec, DscRbfnSpec)
+Pair = Annotated[list[Positive], Field(min_length=2, max_length=2)]
+
+
+class NominalModelSpec(Strict):
+    """The model of eq. (3) a baseline computes torque with: the paper's parameter set
+    (its reference [30]) by default, whatever the plant's `robot_params` are. SI units."""
+
+    R: Positive = PAPER_ROBOT["R"]
+    r: Positive = PAPER_ROBOT["r"]
+    c: NonNegative = PAPER_ROBOT["c"]
+    m_b: Positive = PAPER_ROBOT["m_b"]
+    m_w: Positive = PAPER_ROBOT["m_w"]
+    J_c: Positive = PAPER_ROBOT["J_c"]
+    J_w: Positive = PAPER_ROBOT["J_w"]
+    J_m: NonNegative = PAPER_ROBOT["J_m"]
+    d1: NonNegative = PAPER_ROBOT["d1"]
+    d2: NonNegative = PAPER_ROBOT["d2"]
+
+
+def _nominal(specs) -> NominalModel:
+    return NominalModel(
+        RobotParams(**{k: stack([getattr(s.nominal, k) for s in specs]) for k in PAPER_ROBOT})
+    )
+
+
+class KinematicSpec(Strict):
+    """Desai et al. (2001) l-psi kinematic law on received data + nominal computed torque
+    (control/baselines/kinematic.py).
+
+    Defaults: k1 = k2 = 5 1/s, the paper's k1, k2, so the outer loops have the same nominal
+    error rate as the secure controller; k_v = 20 1/s, four times faster, so the velocity loop
+    is well separated from the formation loop (time-scale separation of the cascade) while
+    the torques at the initial transient stay of the order of the secure controller's;
+    filter_time = 0.01 s, the paper's Gamma; the commands are saturated at v_max = 2 m/s,
+    w_max = 4 rad/s (the secure controller's followers reach 2-4 m/s and 1-7 rad/s in the
+    first 2 s of paper-sine; without saturation the l/d = 10 gain of omega_ref diverges)."""
+
+    kind: Literal["kinematic"] = "kinematic"
+    k1: Positive = 5.0
+    k2: Positive = 5.0
+    k_v: Positive = 20.0
+    filter_time: Pair = Field(default_factory=lambda: [0.01, 0.01])
+    v_max: Positive = 2.0
+    w_max: Positive = 4.0
+    nominal: NominalModelSpec = Field(default_factory=NominalModelSpec)
+
+    def group_key(self) -> tuple:
+        return (self.kind,)
+
+    @classmethod
+    def _gains(cls, specs) -> KinematicGains:
+        return KinematicGains(
+            **{
+                k: stack([getattr(s, k) for s in specs])
+                for k in ("k1", "k2", "k_v", "v_max", "w_max")
+            },
+            filter_time=stack([s.filter_time for s in specs]),
+        )
+
+    @classmethod
+    def build(cls, specs: list[KinematicSpec]) -> FollowerController:
+        return KinematicController(cls._gains(specs), _nominal(specs))
+
+
+class ExactModelSpec(Strict):
+    """The ideal reference: the same outer law on CLEAN leader data and computed torque with
+    the TRUE plant and disturbance (control/baselines/exact_model.py; reads the simulator's
+    oracle). Gains as `kinematic`, for a like-for-like comparison."""
+
+    kind: Literal["exact-model"] = "exact-model"
+    k1: Positive = 5.0
+    k2: Positive = 5.0
+    k_v: Positive = 20.0
+    filter_time: Pair = Field(default_factory=lambda: [0.01, 0.01])
+    v_max: Positive = 2.0
+    w_max: Positive = 4.0
+
+    def group_key(self) -> tuple:
+        return (self.kind,)
+
+    @classmethod
+    def build(cls, specs: list[ExactModelSpec]) -> FollowerController:
+        return ExactModelController(KinematicSpec._gains(specs))
+
+
+SLIDING_GAINS = ("k1", "k2", "rho_v", "rho_w", "phi_e", "lam", "phi_s", "v_max", "w_max")
+
+
+class SlidingModeSpec(Strict):
+    """Robust two-level sliding mode with boundary layers (control/baselines/sliding_mode.py).
+
+    Defaults: k1 = k2 = 5 1/s (the paper's); rho_v = 1 m/s and rho_w = 1 rad/s, the bounds of
+    the paper's attacks (|sin|, |cos| <= 1), i.e. the designer is GIVEN the bound the secure
+    controller has to estimate; phi_e = 0.1 (m, rad), so the robust term's slope rho/phi = 10
+    1/s is twice k1 and the loop stays far from the 0.01 s filter's bandwidth; lam = 20 1/s as
+    the kinematic baseline's k_v; rho_tau = 2 N m per channel, twice the bound of |B tau_d| for
+    the paper's disturbance ((0.7 + 1.2)/2 = 0.95 N m); phi_s = 0.05 (m/s, rad/s)."""
+
+    kind: Literal["sliding-mode"] = "sliding-mode"
+    k1: Positive = 5.0
+    k2: Positive = 5.0
+    rho_v: NonNegative = 1.0
+    rho_w: NonNegative = 1.0
+    phi_e: Positive = 0.1
+    lam: Positive = 20.0
+    rho_tau: Annotated[list[NonNegative], Field(min_length=2, max_length=2)] = Field(
+        default_factory=lambda: [2.0, 2.0]
+    )
+    phi_s: Positive = 0.05
+    filter_time: Pair = Field(default_factory=lambda: [0.01, 0.01])
+    v_max: Positive = 2.0
+    w_max: Positive = 4.0
+    nominal: NominalModelSpec = Field(default_factory=NominalModelSpec)
+
+    def group_key(self) -> tuple:
+        return (self.kind,)
+
+    @classmethod
+    def build(cls, specs: list[SlidingModeSpec]) -> FollowerController:
+        gains = SlidingModeGains(
+            **{k: stack([getattr(s, k) for s in specs]) for k in SLIDING_GAINS},
+            rho_tau=stack([s.rho_tau for s in specs]),
+            filter_time=stack([s.filter_time for s in specs]),
+        )
+        return SlidingModeController(gains, _nominal(specs))
+
+
+CONTROLLER_SPECS = (SecureSpec, DscRbfnSpec, KinematicSpec, ExactModelSpec, SlidingModeSpec)
 CONTROLLER_KINDS = tuple(s.model_fields["kind"].default for s in CONTROLLER_SPECS)
-ControllerSpec = Annotated[SecureSpec | DscRbfnSpec, Field(discriminator="kind")]
+ControllerSpec = Annotated[
+    SecureSpec | DscRbfnSpec | KinematicSpec | ExactModelSpec | SlidingModeSpec,
+    Field(discriminator="kind"),
+]
 
 
 def merge_controller(default, override: dict):
