@@ -1,4 +1,4 @@
-"""The `phalanx` command line: run, validate, scenarios, metrics, plot.
+"""The `phalanx` command line: run, validate, scenarios, metrics, plot, compare, animate.
 
 Bad input never gives a traceback: a one-line message naming the file, key or value and exit
 code 2. A run that fails numerically still writes what it computed, says which robot,
@@ -213,12 +213,69 @@ def _open_result(path: Path):
         raise _fail(f"{str(path)!r} is not a phalanx result (NetCDF): {exc}") from None
 
 
+EXTENDED_COLUMNS = ("iae_e1", "itae_e1", "iae_e2", "itae_e2", "settle_e1", "settle_e2",
+                    "ub_e1", "ub_e2", "effort", "tv_tau", "hf_tau", "f_tau", "hf_omega",
+                    "a_hat_v_max", "a_hat_v_ratio", "a_hat_w_max", "a_hat_w_ratio")  # fmt: skip
+
+
+COMPACT_COLUMNS = ("rms_e1", "rms_e2", "ub_e1", "ub_e2", "settle_e1", "peak_tau", "tv_tau",
+                   "hf_tau", "a_hat_v_ratio")  # fmt: skip
+
+
+def _frame_tables(df, columns, title: str, keys=("robot",)) -> list[Table]:
+    """The metrics of `df` as tables whose columns are never truncated: the columns are
+    packed greedily into as many tables as the console width needs (one title, repeated key
+    columns)."""
+    from rich import box
+
+    from .compare import _fmt, column_label
+
+    def width(texts) -> int:
+        return max(len(t) for t in texts) + 3
+
+    key_w = sum(width([k, *map(str, df[k])]) for k in keys)
+    groups, current, used = [], [], key_w
+    for c in columns:
+        w = width([column_label(c), *(_fmt(v) for v in df[c])])
+        if current and used + w > max(console.width, 40):
+            groups.append(current)
+            current, used = [], key_w
+        current.append(c)
+        used += w
+    groups.append(current)
+    tables = []
+    for n, group in enumerate(groups):
+        # borderless (box.SIMPLE): set apart from the main run table, whose rows start with a bar
+        table = Table(title=title if n == 0 else None, title_justify="left", box=box.SIMPLE)
+        for k in keys:
+            table.add_column(k, justify="right", no_wrap=True)
+        for c in group:
+            table.add_column(column_label(c), justify="right", no_wrap=True)
+        for _, row in df.iterrows():
+            table.add_row(*[str(row[k]) for k in keys], *[_fmt(row[c]) for c in group])
+        tables.append(table)
+    return tables
+
+
 @app.command()
 def metrics(result: Annotated[Path, typer.Argument(help="A result.nc written by `phalanx run`.")]):
-    """Print the per-follower metrics of an existing result."""
+    """Print the per-follower metrics of an existing result: the run table, then IAE/ITAE,
+    settling times, ultimate bounds, effort, chattering and attack-bound estimates (formulas:
+    docs/results.md, Metrics), with formation rows (mean, max over followers)."""
+    from .compare import metrics_frame
+
     ds = _open_result(result)
     console.print(
         _metrics_table(ds, f"{ds.attrs.get('scenario_name', result)} ({ds.attrs.get('status')})")
+    )
+    df = metrics_frame({"result": ds})
+    console.print(
+        *_frame_tables(
+            df[["robot", *EXTENDED_COLUMNS]],
+            EXTENDED_COLUMNS,
+            "more metrics (tracking, chattering over t >= 10 s; settling to |e| <= 0.05; "
+            "ultimate bound: last quarter of the run)",
+        )
     )
 
 
@@ -239,8 +296,138 @@ def plot(
         console.print(f"wrote {p}", highlight=False)
 
 
+@app.command()
+def compare(
+    scenario: Annotated[str, typer.Argument(help="A scenario file or a bundled name.")],
+    controllers: Annotated[
+        str,
+        typer.Option(
+            help="Comma-separated controller kinds: secure, dsc-rbfn, kinematic, exact-model, "
+            "sliding-mode."
+        ),
+    ] = "secure,dsc-rbfn,kinematic,exact-model,sliding-mode",
+    out: Annotated[Path, typer.Option("--out", "-o", help="Output folder.")] = Path("runs/compare"),
+    set_: Annotated[
+        list[str] | None,
+        typer.Option("--set", help="Scenario overrides applied to every run, key=value."),
+    ] = None,
+    figures: Annotated[bool, typer.Option(help="Write the overlay figures.")] = True,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bars.")] = False,
+) -> None:
+    """Run one scenario once per controller (same seed, same attacks: every follower switched
+    to that kind), print a metrics table, write DIR/<kind>/result.nc, metrics.csv, overlay
+    figures and report.md."""
+    from .scenario.controllers import CONTROLLER_KINDS
+
+    kinds = [k.strip() for k in controllers.split(",") if k.strip()]
+    unknown = [k for k in kinds if k not in CONTROLLER_KINDS]
+    if not kinds or unknown:
+        raise _fail(
+            f"--controllers: unknown kind(s) {', '.join(map(repr, unknown)) or '(none given)'}; "
+            f"known: {', '.join(CONTROLLER_KINDS)}"
+        )
+    if len(set(kinds)) != len(kinds):
+        raise _fail("--controllers: a kind is listed twice")
+    base = _load(scenario, set_)
+    from .compare import controller_overrides
+
+    for k in kinds:  # validate every run before simulating any
+        _load(scenario, [*(set_ or []), *controller_overrides(base, k)])
+    out = _writable_dir(out)
+    from . import _jax
+
+    _jax.enable_compilation_cache()
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from .compare import compare as run_compare
+
+    progress = Progress(
+        TextColumn("[bold]{task.description}"), BarColumn(),
+        TextColumn("{task.percentage:>5.1f}%"), TimeElapsedColumn(),
+        console=err_console, disable=quiet,
+    )  # fmt: skip
+    tasks = {}
+    with progress:
+        for k in kinds:
+            tasks[k] = progress.add_task(f"{k} (waiting)", total=1.0, start=False)
+
+        def on_start(kind: str) -> None:
+            progress.start_task(tasks[kind])
+            progress.update(tasks[kind], description=f"{kind} (compiling on first use)")
+
+        def on_progress(kind: str, fraction: float) -> None:
+            progress.update(tasks[kind], completed=fraction, description=kind)
+
+        try:
+            result = run_compare(
+                scenario, kinds, out, set_ or [], on_start=on_start, on_progress=on_progress,
+                figures=figures,
+            )  # fmt: skip
+        except ValueError as exc:
+            raise _fail(f"{scenario}: {exc}") from None
+    form = result.frame[result.frame.robot == "mean"]
+    console.print(
+        *_frame_tables(
+            form,
+            COMPACT_COLUMNS,
+            f"{base.name}: formation metrics (mean over followers)",
+            keys=("controller",),
+        )
+    )
+    failed = [k for k, ds in result.results.items() if ds.attrs.get("status") != "ok"]
+    written = [result.report, result.csv, *result.figures]
+    console.print("wrote: " + ", ".join(str(p) for p in written), highlight=False)
+    if failed:
+        raise _fail(
+            "run stopped for "
+            + "; ".join(f"{k}: {result.results[k].attrs.get('failure')}" for k in failed),
+            EXIT_NUMERICAL_FAILURE,
+        )
+
+
+@app.command()
+def animate(
+    result: Annotated[Path, typer.Argument(help="A result.nc written by `phalanx run`.")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="formation.gif or .mp4")] = Path(
+        "formation.gif"
+    ),
+    fps: Annotated[int, typer.Option(min=1, max=120, help="Frames per second.")] = 20,
+    every: Annotated[
+        int, typer.Option(min=1, help="Use every K-th sample of the result as a frame.")
+    ] = 10,
+    trail: Annotated[float, typer.Option(min=0.0, help="Trail length [s].")] = 10.0,
+) -> None:
+    """Animate a result: robots as oriented triangles, sensor points, leader-follower links
+    (red dashed while that link is attacked), trails. GIF via Pillow; MP4 needs ffmpeg."""
+    from .animate import AnimationError, write_animation
+
+    ds = _open_result(result)
+    try:
+        path, n = write_animation(ds, out, fps=fps, every=every, trail=trail)
+    except AnimationError as exc:
+        raise _fail(str(exc)) from None
+    console.print(f"wrote {path} ({n} frames)", highlight=False)
+
+
+def _register_sweep_commands() -> None:
+    from .sweep.commands import register
+
+    register(app)
+
+
+_register_sweep_commands()
+
+
 def main() -> None:
-    os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false")
+    # One XLA thread per process: the closed loop is a long chain of small kernels, for which
+    # intra-op threading only adds synchronisation (sweeps parallelise over processes instead).
+    os.environ.setdefault(
+        "XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+    )
+    # equinox's runtime checks inside diffrax otherwise embed host callbacks, which keep the
+    # compiled program out of JAX's persistent cache; with "nan" they poison the result
+    # instead, and our own guards report any NaN with robot, quantity and time.
+    os.environ.setdefault("EQX_ON_ERROR", "nan")
     app()
 
 

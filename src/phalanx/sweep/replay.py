@@ -1,0 +1,67 @@
+"""Replay one run of a sweep store: its scenario is the stored resolved base plus the run's
+stored overrides; it is simulated on the same code path as in the sweep (`simulate_batch`
+with the store's batch width, padded), so its metrics equal the stored ones bit for bit."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+
+from . import store
+
+
+@dataclass
+class Replay:
+    run: int
+    dataset: xr.Dataset  # the full result (result.nc layout)
+    scenario_toml: str
+    overrides: list[str]
+    identical: bool
+    mismatches: list[str]  # metric names (and status) that differ from the store
+    stored_status: str
+    stored_error: str
+
+
+def replay(path: Path, run: int) -> Replay:
+    from ..metrics import formation_table
+    from ..results import to_dataset
+    from ..scenario import build, scenario_to_toml
+    from ..sim.batch import simulate_batch
+    from .spec import scenario_from
+
+    attrs = store.read_attrs(path)
+    runs = store.open_runs(path)
+    if run not in runs.run.values:
+        n = attrs.get("n_runs", "?")
+        raise store.StoreError(
+            f"run {run} is not in {str(path)!r} (runs 0..{int(n) - 1}; "
+            f"{runs.sizes['run']} completed)"
+        )
+    row = runs.sel(run=run)
+    overrides = json.loads(str(row.overrides.values))
+    scn = scenario_from(attrs["base_scenario"], overrides, f"run {run}")
+    b = build(scn)
+    traj = simulate_batch(
+        [b.loop], [b.y0], b.t_final, b.sample_rate, b.settings, b.guards,
+        width=int(attrs["batch_width"]),
+    )[0]  # fmt: skip
+    ds = to_dataset(b, traj)
+    table = formation_table(ds, t_start=float(attrs["metrics_t_start"]))
+    followers = [int(f) for f in runs.follower.values]
+    mismatches = []
+    for m in attrs["metrics"]:
+        new = table[m].sel(robot=followers).values
+        if not np.array_equal(store.bits(new), store.bits(row[m].values)):
+            mismatches.append(m)
+    status = "ok" if traj.failure is None else "failed"
+    if status != str(row.status.values):
+        mismatches.append("status")
+    return Replay(
+        run=run, dataset=ds, scenario_toml=scenario_to_toml(scn), overrides=overrides,
+        identical=not mismatches, mismatches=mismatches,
+        stored_status=str(row.status.values), stored_error=str(row.error.values),
+    )  # fmt: skip

@@ -1,0 +1,345 @@
+"""Sweep files (TOML): a base scenario, grid axes, random draws, what to keep. docs/sweeps.md.
+
+A run IS a scenario: the resolved base scenario plus a list of `--set` overrides (the sweep's
+fixed `set`, the run's grid values, its random draws). The draws of run i depend only on
+(seed, i) — numpy Generator(PCG64(SeedSequence([seed, i]))) — or, with `paired = true`, on
+(seed, sample index), so that every grid cell sees the same draws (common random numbers).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import numpy as np
+import pydantic
+from pydantic import Field, model_validator
+
+from ..scenario.load import (
+    ScenarioError,
+    _split_path,
+    apply_overrides,
+    parse_override,
+    resolve_source,
+    scenario_to_toml,
+    validate_scenario,
+)
+from ..scenario.schema import Scenario
+from ..scenario.types import Angle, Finite, Positive, Strict
+
+
+class SweepError(Exception):
+    """A sweep file that cannot be used (message: `file: key.path: problem` lines)."""
+
+
+# ----------------------------------------------------------------- distributions
+class Uniform(Strict):
+    dist: Literal["uniform"]
+    low: Angle
+    high: Angle
+
+    @model_validator(mode="after")
+    def _order(self):
+        if not self.low < self.high:
+            raise ValueError(f"low ({self.low}) must be below high ({self.high})")
+        return self
+
+    def draw(self, rng: np.random.Generator, base: float | None) -> float:
+        return float(rng.uniform(self.low, self.high))
+
+
+class Normal(Strict):
+    dist: Literal["normal"]
+    mean: Finite
+    std: Positive
+
+    def draw(self, rng: np.random.Generator, base: float | None) -> float:
+        return float(rng.normal(self.mean, self.std))
+
+
+class Relative(Strict):
+    """Uniform in [base (1 - p), base (1 + p)] around the base scenario's value."""
+
+    dist: Literal["relative"]
+    p: Annotated[Finite, Field(gt=0, lt=1)]
+
+    def draw(self, rng: np.random.Generator, base: float | None) -> float:
+        assert base is not None
+        return float(base * rng.uniform(1.0 - self.p, 1.0 + self.p))
+
+
+Distribution = Annotated[Uniform | Normal | Relative, Field(discriminator="dist")]
+
+
+class Traces(Strict):
+    vars: Annotated[list[str], Field(min_length=1)] = ["e1", "e2"]  # noqa: RUF012
+    rate: Positive = 2.0  # [Hz]; must divide the scenario's sample_rate
+
+
+class SweepSpec(Strict):
+    name: str = "sweep"
+    description: str = ""
+    base: str  # a bundled scenario name or a path (relative to the sweep file)
+    set: list[str] = []  # noqa: RUF012 (fixed overrides of the base, `--set` syntax)
+    grid: dict[str, Annotated[list[Any], Field(min_length=1)]] = {}  # noqa: RUF012
+    random: dict[str, Distribution] = {}  # noqa: RUF012
+    samples: Annotated[int, Field(ge=1)] = 1
+    seed: Annotated[int, Field(ge=0)] = 0
+    paired: bool = False
+    metrics: list[str] | None = None  # default: every column of metrics.formation_table
+    metrics_t_start: Annotated[Finite, Field(ge=0)] = 10.0
+    traces: Traces | None = None
+    full_series: list[Annotated[int, Field(ge=0)]] = []  # noqa: RUF012 (run indices that keep result.nc)
+    full_series_failed: bool = False  # also keep result.nc of every failed run
+    chunk_size: Annotated[int, Field(ge=1)] = 8  # runs per dask task and per store chunk
+    batch_width: Annotated[int, Field(ge=1)] = 1  # vmap lanes (results depend on it: fixed)
+
+
+# ----------------------------------------------------------------- the plan
+@dataclass(frozen=True)
+class RandomKey:
+    key: str  # expanded (no [*])
+    dist: Any
+    base: float | None
+
+
+@dataclass(frozen=True)
+class SweepPlan:
+    spec: SweepSpec
+    text: str  # the sweep file
+    source: str
+    base_toml: str  # the resolved base scenario (after `set`)
+    base_scenario: Scenario
+    grid_keys: tuple[str, ...]
+    cells: tuple[tuple, ...]  # grid values of each cell (full factorial, last key fastest)
+    random_keys: tuple[RandomKey, ...]
+
+    @property
+    def n_runs(self) -> int:
+        return len(self.cells) * self.spec.samples
+
+    @property
+    def n_chunks(self) -> int:
+        return math.ceil(self.n_runs / self.spec.chunk_size)
+
+    def chunk_runs(self, chunk: int) -> range:
+        cs = self.spec.chunk_size
+        return range(chunk * cs, min((chunk + 1) * cs, self.n_runs))
+
+    def cell_of(self, run: int) -> int:
+        return run // self.spec.samples
+
+    def cell_label(self, cell: int) -> str:
+        if not self.grid_keys:
+            return "all"
+        return ", ".join(
+            f"{k}={_toml_value(v)}" for k, v in zip(self.grid_keys, self.cells[cell], strict=True)
+        )
+
+    def overrides(self, run: int) -> list[str]:
+        """The `--set` overrides (on the resolved base) that make run `run`."""
+        if not 0 <= run < self.n_runs:
+            raise IndexError(f"run {run} is not in this sweep (0..{self.n_runs - 1})")
+        cell, sample = divmod(run, self.spec.samples)
+        out = [
+            f"{k}={_toml_value(v)}" for k, v in zip(self.grid_keys, self.cells[cell], strict=True)
+        ]
+        stream = sample if self.spec.paired else run
+        rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence([self.spec.seed, stream])))
+        for rk in self.random_keys:
+            out.append(f"{rk.key}={rk.dist.draw(rng, rk.base)!r}")
+        return out
+
+    def fingerprint(self) -> str:
+        """Hash of the sweep file and the resolved base scenario (a resume must match it)."""
+        return hashlib.sha256((self.text + "\0" + self.base_toml).encode()).hexdigest()
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        return repr(v)
+    if isinstance(v, int | str):
+        return json.dumps(v) if isinstance(v, str) else str(v)
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + " }"
+    raise TypeError(f"cannot write {v!r} as a TOML value")
+
+
+def _format_loc(loc) -> str:
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        elif part in ("uniform", "normal", "relative"):
+            continue  # discriminator tags
+        else:
+            out += f".{part}" if out else str(part)
+    return out
+
+
+def _lookup(data, parts):
+    node = data
+    for p in parts:
+        if isinstance(p, int):
+            if not isinstance(node, list) or p >= len(node):
+                return None
+            node = node[p]
+        else:
+            if not isinstance(node, dict) or p not in node:
+                return None
+            node = node[p]
+    return node
+
+
+def _expand(key: str, base: dict, root_index: int) -> list[str]:
+    """`a[*].b` -> every index of list a (for `robots[*]`: every robot but the root leader)."""
+    if "[*]" not in key:
+        return [key]
+    head, tail = key.split("[*]", 1)
+    lst = _lookup(base, _split_path(head))
+    if not isinstance(lst, list):
+        raise ValueError(f"{head!r} is not a list in the base scenario")
+    idx = [k for k in range(len(lst)) if not (head == "robots" and k == root_index)]
+    out = []
+    for k in idx:
+        out += _expand(f"{head}[{k}]{tail}", base, root_index)
+    return out
+
+
+def _base_value(key: str, dump: dict) -> float | None:
+    parts = _split_path(key)
+    v = _lookup(dump, parts)
+    if (
+        v is None
+        and len(parts) == 4
+        and parts[0] == "robots"
+        and parts[2] in ("params", "controller")
+    ):
+        v = _lookup(dump, ["robot_params" if parts[2] == "params" else "controller", parts[3]])
+    return v if isinstance(v, int | float) and not isinstance(v, bool) else None
+
+
+def load_sweep(path: str | Path) -> SweepPlan:
+    """Read, validate and expand a sweep file; raises SweepError listing every problem."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SweepError(f"{path}: cannot read sweep file: {exc}") from None
+    return plan_from_text(text, str(path), path.parent)
+
+
+def plan_from_text(text: str, source: str, folder: Path) -> SweepPlan:
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise SweepError(f"{source}: is not valid TOML: {exc}") from None
+    try:
+        spec = SweepSpec.model_validate(data)
+    except pydantic.ValidationError as exc:
+        lines = []
+        for err in exc.errors(include_url=False):
+            msg = err["msg"].removeprefix("Value error, ")
+            if err["type"] == "extra_forbidden":
+                msg = f"unknown key {err['loc'][-1]!r}"
+            lines.append(f"{source}: {_format_loc(err['loc'])}: {msg}")
+        raise SweepError("\n".join(lines)) from None
+    problems: list[str] = []
+    base_ref = spec.base
+    if not Path(base_ref).is_absolute() and (folder / base_ref).is_file():
+        base_ref = str(folder / base_ref)
+    try:
+        _, base_text = resolve_source(base_ref)
+        base_data = tomllib.loads(base_text)
+        base_data = apply_overrides(base_data, [parse_override(s) for s in spec.set])
+        base_scn = validate_scenario(base_data, base_ref)
+    except ScenarioError as exc:
+        raise SweepError(f"{source}: base: " + exc.render().replace("\n", "\n  ")) from None
+    except (ValueError, tomllib.TOMLDecodeError) as exc:
+        raise SweepError(f"{source}: set: {exc}") from None
+    base_toml = scenario_to_toml(base_scn)
+    dump = tomllib.loads(base_toml)
+    root_index = [r["id"] for r in dump["robots"]].index(dump["leader"]["robot"])
+    grid_keys = tuple(spec.grid)
+    for key in grid_keys:
+        try:
+            _split_path(key)
+        except ValueError as exc:
+            problems.append(f"{source}: grid.{key}: {exc}")
+    random_keys: list[RandomKey] = []
+    for key, dist in spec.random.items():
+        try:
+            keys = _expand(key, dump, root_index)
+        except ValueError as exc:
+            problems.append(f"{source}: random.{key}: {exc}")
+            continue
+        for k in keys:
+            base = _base_value(k, dump)
+            if isinstance(dist, Relative) and base is None:
+                problems.append(
+                    f"{source}: random.{key}: {k} has no numeric value in the base scenario "
+                    "(needed by dist = 'relative')"
+                )
+            random_keys.append(RandomKey(k, dist, base))
+    cells = tuple(itertools.product(*(spec.grid[k] for k in grid_keys)))
+    plan = SweepPlan(
+        spec=spec, text=text, source=source, base_toml=base_toml, base_scenario=base_scn,
+        grid_keys=grid_keys, cells=cells, random_keys=tuple(random_keys),
+    )  # fmt: skip
+    if not problems:  # every grid value and the first run must make a valid scenario
+        probe_runs = sorted({c * spec.samples for c in range(len(cells))})
+        for run in probe_runs[:64]:
+            try:
+                run_scenario(plan, run)
+            except ScenarioError as exc:
+                problems.append(
+                    f"{source}: run {run} ({plan.cell_label(plan.cell_of(run))}): "
+                    + exc.render().replace("\n", "; ")
+                )
+            except ValueError as exc:
+                problems.append(f"{source}: run {run}: {exc}")
+    for k in spec.full_series:
+        if k >= plan.n_runs:
+            problems.append(
+                f"{source}: full_series: run {k} is not in the sweep (0..{plan.n_runs - 1})"
+            )
+    if spec.traces is not None:
+        ratio = base_scn.sim.sample_rate / spec.traces.rate
+        if abs(ratio - round(ratio)) > 1e-9:
+            problems.append(
+                f"{source}: traces.rate: {spec.traces.rate} Hz does not divide "
+                f"sim.sample_rate = {base_scn.sim.sample_rate} Hz"
+            )
+    if problems:
+        raise SweepError("\n".join(problems))
+    return plan
+
+
+def scenario_from(base_toml: str, overrides: list[str], source: str = "run") -> Scenario:
+    """The scenario of a run: the resolved base scenario plus its overrides."""
+    data = tomllib.loads(base_toml)
+    try:
+        data = apply_overrides(data, [parse_override(o) for o in overrides])
+    except ValueError as exc:
+        raise ScenarioError(source, [_problem(str(exc))]) from None
+    return validate_scenario(data, source)
+
+
+def _problem(msg: str):
+    from ..scenario.load import Problem
+
+    return Problem("", msg)
+
+
+def run_scenario(plan: SweepPlan, run: int) -> Scenario:
+    return scenario_from(plan.base_toml, plan.overrides(run), f"run {run}")

@@ -1,0 +1,125 @@
+"""Summaries of a sweep store: means with 95 % confidence intervals per grid cell, failure
+rates, histograms. Pure functions of the store; nothing is re-simulated.
+
+Per run, a metric is reduced over the followers by the mean (the fleet average). Runs whose
+status is not "ok" are counted in the failure rate and left out of the means. The interval is
+Student's t: mean ± t(0.975, n − 1) · s / √n, with s the sample standard deviation over runs.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import xarray as xr
+
+_T975 = (  # t(0.975, dof) for dof = 1..30 (standard table)
+    12.7062, 4.3027, 3.1824, 2.7764, 2.5706, 2.4469, 2.3646, 2.3060, 2.2622, 2.2281,
+    2.2010, 2.1788, 2.1604, 2.1448, 2.1314, 2.1199, 2.1098, 2.1009, 2.0930, 2.0860,
+    2.0796, 2.0739, 2.0687, 2.0639, 2.0595, 2.0555, 2.0518, 2.0484, 2.0452, 2.0423,
+)  # fmt: skip
+
+
+def t_quantile_975(dof: int) -> float:
+    """t(0.975, dof) of Student's distribution: a table up to dof 30 (4 decimals), a
+    Cornish-Fisher expansion above (|error| < 1e-5)."""
+    if dof < 1:
+        return math.nan
+    if dof <= len(_T975):
+        return _T975[dof - 1]
+    z = 1.959963984540054
+    v = float(dof)
+    g1 = (z**3 + z) / 4
+    g2 = (5 * z**5 + 16 * z**3 + 3 * z) / 96
+    g3 = (3 * z**7 + 19 * z**5 + 17 * z**3 - 15 * z) / 384
+    g4 = (79 * z**9 + 776 * z**7 + 1482 * z**5 - 1920 * z**3 - 945 * z) / 92160
+    return z + g1 / v + g2 / v**2 + g3 / v**3 + g4 / v**4
+
+
+def mean_ci(values: np.ndarray) -> tuple[int, float, float, float]:
+    """(n, mean, lower, upper) of the finite values; 95 % t interval."""
+    x = np.asarray(values, float)
+    x = x[np.isfinite(x)]
+    n = x.size
+    if n == 0:
+        return 0, math.nan, math.nan, math.nan
+    m = float(x.mean())
+    if n == 1:
+        return 1, m, math.nan, math.nan
+    half = t_quantile_975(n - 1) * float(x.std(ddof=1)) / math.sqrt(n)
+    return n, m, m - half, m + half
+
+
+def summarize(ds: xr.Dataset, attrs: dict, per_follower: bool = False) -> pd.DataFrame:
+    """One row per (grid cell[, follower], metric): n, failures, mean, CI."""
+    labels = attrs.get("cell_labels") or ["all"]
+    rows = []
+    ok = ds.status.values == "ok"
+    for cell, label in enumerate(labels):
+        in_cell = ds.cell.values == cell
+        n_total = int(in_cell.sum())
+        n_failed = int((in_cell & ~ok).sum())
+        sel = in_cell & ok
+        for m in attrs["metrics"]:
+            vals = ds[m].values[sel]  # (runs, followers)
+            groups = (
+                [(int(f), vals[:, j]) for j, f in enumerate(ds.follower.values)]
+                if per_follower
+                else [("mean", np.nanmean(vals, axis=1) if vals.size else vals.reshape(-1))]
+            )
+            for who, v in groups:
+                n, mean, lo, hi = mean_ci(v)
+                rows.append(
+                    {
+                        "cell": cell, "grid": label, "follower": who, "metric": m,
+                        "runs": n_total, "failed": n_failed,
+                        "failure_rate": n_failed / n_total if n_total else math.nan,
+                        "n": n, "mean": mean, "ci95_low": lo, "ci95_high": hi,
+                    }
+                )  # fmt: skip
+    return pd.DataFrame(rows)
+
+
+def histograms(ds: xr.Dataset, attrs: dict, out: Path, metrics=("rms_e1", "rms_e2")) -> list[Path]:
+    """One PNG per metric: a histogram of the fleet-average value per grid cell (subplots)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    labels = attrs.get("cell_labels") or ["all"]
+    ok = ds.status.values == "ok"
+    written = []
+    out.mkdir(parents=True, exist_ok=True)
+    for m in metrics:
+        if m not in ds:
+            continue
+        n_cells = len(labels)
+        cols = min(n_cells, 3)
+        rows = math.ceil(n_cells / cols)
+        fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.2 * rows), squeeze=False)
+        v_all = ds[m].values
+        n_fin = np.isfinite(v_all).sum(axis=1)
+        total = np.where(np.isfinite(v_all), v_all, 0.0).sum(axis=1)
+        values = np.where(n_fin > 0, total / np.maximum(n_fin, 1), np.nan)  # fleet mean
+        finite = values[ok & np.isfinite(values)]
+        bins = np.histogram_bin_edges(finite, bins=30) if finite.size else 10
+        for cell, label in enumerate(labels):
+            ax = axes[cell // cols][cell % cols]
+            v = values[(ds.cell.values == cell) & ok]
+            v = v[np.isfinite(v)]
+            ax.hist(v, bins=bins, color="tab:blue", alpha=0.8)
+            ax.set_title(label, fontsize=8)
+            ax.set_xlabel(f"{m} (fleet mean)")
+            ax.set_ylabel("runs")
+        for k in range(n_cells, rows * cols):
+            axes[k // cols][k % cols].axis("off")
+        fig.suptitle(f"{attrs.get('name', 'sweep')}: {m}")
+        fig.tight_layout()
+        path = out / f"hist_{m}.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        written.append(path)
+    return written

@@ -1,0 +1,238 @@
+"""Sweeps end to end: replay bit for bit, invariance to workers and chunk size, failures kept,
+summaries, resume refusal, CLI. Tiny runs (1 s of paper-sine) sharing one compiled structure per
+guard setting; the compiled programs come from JAX's persistent cache after the first test run."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+import typer
+from typer.testing import CliRunner
+
+from phalanx.sweep import store
+from phalanx.sweep.commands import register
+from phalanx.sweep.replay import replay
+from phalanx.sweep.runner import SweepRefused, run_sweep
+from phalanx.sweep.spec import SweepError, load_sweep
+from phalanx.sweep.summary import mean_ci, summarize, t_quantile_975
+
+SWEEP = """
+name = "tiny"
+base = "paper-sine"
+set = ["sim.t_final=1.0"]
+samples = 3
+seed = 11
+chunk_size = CHUNK
+metrics_t_start = 0.5
+full_series = [0]
+full_series_failed = true
+
+[grid]   # the second cell fails: robot 1 starts faster than sim.max_speed (one structure)
+"robots[1].velocity" = [[0.0, 0.0], [60.0, 0.0]]
+
+[random]
+"robots[*].params.m_b" = { dist = "relative", p = 0.2 }
+"attacks[*].signal.phase" = { dist = "uniform", low = 0.0, high = "2*pi" }
+
+[traces]
+vars = ["e1", "e2"]
+rate = 2.0
+"""
+N_RUNS = 6
+
+
+def write_sweep(folder, chunk: int, name: str = "tiny.toml", extra: str = "") -> str:
+    path = folder / name
+    path.write_text(extra + SWEEP.replace("CHUNK", str(chunk)))  # extra: top-level keys
+    return str(path)
+
+
+@pytest.fixture(scope="module")
+def inline_store(tmp_path_factory):
+    """The reference: computed in this process (no dask), chunks of 2."""
+    folder = tmp_path_factory.mktemp("inline")
+    plan = load_sweep(write_sweep(folder, 2))
+    report = run_sweep(plan, folder / "store", workers=0)
+    assert report.computed == N_RUNS and not report.task_errors
+    return folder / "store"
+
+
+def metric_bits(ds, names=("rms_e1", "max_e1", "rms_e2", "max_e2", "peak_tau")):
+    return {m: store.bits(ds[m].values) for m in names}
+
+
+def test_store_content_and_failures_recorded(inline_store):
+    ds = store.open_runs(inline_store)
+    attrs = store.read_attrs(inline_store)
+    assert list(ds.run.values) == list(range(N_RUNS))
+    assert list(ds.status.values) == ["ok"] * 3 + ["failed"] * 3
+    for run in (3, 4, 5):  # failed runs keep their message; the sweep went on
+        msg = str(ds.error.sel(run=run).values)
+        assert "exceeded the maximum speed" in msg and "at t = " in msg
+    assert all(e == "" for e in ds.error.values[:3])
+    # per-run overrides are stored: a run IS a scenario
+    ovr = json.loads(str(ds.overrides.sel(run=4).values))
+    assert ovr[0] == "robots[1].velocity=[60.0, 0.0]" and any("params.m_b" in o for o in ovr)
+    assert ds.rms_e1.dims == ("run", "follower") and ds.sizes["follower"] == 4
+    assert ds.trace_e1.sizes["trace_time"] == 3  # 0, 0.5, 1.0 s at 2 Hz
+    assert np.isfinite(ds.trace_e1.values[:3]).all()
+    for key in ("sweep_file", "fingerprint", "base_scenario", "git_commit", "phalanx_version"):
+        assert attrs[key]
+    assert attrs["seed"] == 11 and set(store.DEPENDENCIES) <= set(attrs["dependencies"])
+    assert (inline_store / "full" / "run-000000.nc").is_file()  # full_series
+    assert (inline_store / "full" / "run-000004.nc").is_file()  # full_series_failed
+
+
+def test_replay_random_runs_bit_for_bit(inline_store):
+    ds = store.open_runs(inline_store)
+    rng = np.random.default_rng()
+    for run in [*sorted(rng.choice(N_RUNS, size=2, replace=False)), 0]:
+        rep = replay(inline_store, int(run))
+        assert rep.identical, (run, rep.mismatches)
+        full = rep.dataset
+        assert full.attrs["status"] == str(ds.status.sel(run=run).values)
+        # the stored decimated traces are samples of the full series, bit for bit
+        followers = list(ds.follower.values)
+        tt = ds.trace_time.values
+        keep = tt <= float(full.time[-1]) + 1e-12
+        got = full.e1.sel(robot=followers).sel(time=tt[keep], method="nearest").values
+        np.testing.assert_array_equal(
+            store.bits(got), store.bits(ds.trace_e1.sel(run=run).values[keep])
+        )
+
+
+def test_same_results_with_dask_workers_and_chunk_sizes(inline_store, tmp_path):
+    ref = store.open_runs(inline_store)
+    for workers, chunk in ((1, 3), (2, 1)):  # (worker processes, chunk size)
+        plan = load_sweep(write_sweep(tmp_path, chunk, name=f"s{workers}.toml"))
+        out = tmp_path / f"store{workers}"
+        report = run_sweep(plan, out, workers=workers)
+        assert not report.task_errors
+        ds = store.open_runs(out)
+        assert list(ds.run.values) == list(range(N_RUNS))
+        assert len(store.completed_chunks(out)) == math.ceil(N_RUNS / chunk)
+        for m, b in metric_bits(ds).items():
+            np.testing.assert_array_equal(b, metric_bits(ref)[m], err_msg=f"{m} {workers}")
+        np.testing.assert_array_equal(store.bits(ds.trace_e2), store.bits(ref.trace_e2))
+        assert list(ds.status.values) == list(ref.status.values)
+        assert list(ds.error.values) == list(ref.error.values)
+        assert list(ds.overrides.values) == list(ref.overrides.values)
+
+
+def test_resume_refused_when_sweep_file_changed(inline_store, tmp_path):
+    plan = load_sweep(write_sweep(tmp_path, 2, extra='description = "changed"\n'))
+    with pytest.raises(SweepRefused, match="differs from the one the store was started with"):
+        run_sweep(plan, inline_store, resume=True, workers=0)
+    with pytest.raises(SweepRefused, match="--resume"):
+        run_sweep(plan, inline_store, workers=0)
+
+
+def test_resume_of_complete_store_computes_nothing(inline_store):
+    plan = load_sweep(inline_store.parent / "tiny.toml")
+    report = run_sweep(plan, inline_store, resume=True, workers=0)
+    assert report.computed == 0 and report.done_before == N_RUNS
+
+
+def test_summary_means_and_confidence_intervals(inline_store):
+    ds = store.open_runs(inline_store)
+    attrs = store.read_attrs(inline_store)
+    df = summarize(ds, attrs)
+    row = df[(df.cell == 0) & (df.metric == "rms_e1")].iloc[0]
+    per_run = ds.rms_e1.values[:3].mean(axis=1)
+    half = t_quantile_975(2) * per_run.std(ddof=1) / np.sqrt(3)
+    assert row.n == 3 and row.failed == 0
+    assert row["mean"] == pytest.approx(per_run.mean(), rel=1e-14)
+    assert row.ci95_low == pytest.approx(per_run.mean() - half, rel=1e-12)
+    assert row.ci95_high == pytest.approx(per_run.mean() + half, rel=1e-12)
+    failed = df[df.cell == 1].iloc[0]
+    assert failed.failure_rate == 1.0 and failed.n == 0 and math.isnan(failed["mean"])
+    per_f = summarize(ds, attrs, per_follower=True)
+    assert set(per_f.follower) == {1, 2, 3, 4}
+
+
+def test_t_quantile():
+    scipy_stats = pytest.importorskip("scipy.stats")
+    for dof in (1, 2, 3, 4, 5, 10, 30, 100, 1000):
+        assert t_quantile_975(dof) == pytest.approx(scipy_stats.t.ppf(0.975, dof), abs=2e-3)
+    n, m, lo, hi = mean_ci(np.array([1.0, 2.0, np.nan, 3.0]))
+    assert n == 3 and m == 2.0 and lo < 2.0 < hi
+
+
+# ------------------------------------------------------------------ CLI
+@pytest.fixture(scope="module")
+def cli():
+    app = typer.Typer()
+    register(app)
+    runner = CliRunner()
+    return lambda *args: runner.invoke(app, list(args), env={"COLUMNS": "160"})
+
+
+def assert_one_line_error(result, *fragments):
+    assert result.exit_code == 2, (result.exit_code, result.output)
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), result.stderr
+    for f in fragments:
+        assert f in lines[0], (f, lines[0])
+    assert "Traceback" not in result.output
+
+
+def test_cli_summary_and_replay(cli, inline_store, tmp_path):
+    res = cli("summary", str(inline_store), "--figures", str(tmp_path / "fig"))
+    assert res.exit_code == 0, res.output
+    assert "95 % CI" in res.stdout and "rms_e1" in res.stdout
+    assert (tmp_path / "fig" / "hist_rms_e1.png").is_file()
+    assert (tmp_path / "fig" / "hist_rms_e2.png").is_file()
+    res = cli("replay", str(inline_store), "2", "--out", str(tmp_path / "r2"))
+    assert res.exit_code == 0, res.output
+    assert "bit for bit" in res.stdout
+    assert (tmp_path / "r2" / "result.nc").is_file() and (
+        tmp_path / "r2" / "scenario.toml"
+    ).is_file()
+    assert_one_line_error(cli("replay", str(inline_store), "99"), "run 99 is not in")
+
+
+def test_cli_bad_input(cli, inline_store, tmp_path):
+    assert_one_line_error(cli("sweep", str(tmp_path / "missing.toml")), "no such sweep file")
+    bad = tmp_path / "bad.toml"
+    bad.write_text('base = "paper-sine"\nsamples = 0\n[random]\n"x.y" = { dist = "beta" }\n')
+    assert_one_line_error(cli("sweep", str(bad), "--out", str(tmp_path / "o")), "bad.toml")
+    assert_one_line_error(cli("summary", str(tmp_path)), "not a phalanx sweep store")
+    changed = write_sweep(tmp_path, 2, extra="paired = true\n")
+    assert_one_line_error(
+        cli("sweep", changed, "--out", str(inline_store), "--resume"), "cannot resume"
+    )
+    for command in ("sweep", "summary", "replay"):
+        res = cli(command, "--help")
+        assert res.exit_code == 0 and "--" in res.stdout
+
+
+def test_sweep_file_errors_have_key_paths(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(
+        'base = "paper-sine"\nsamples = 0\nfoo = 1\n'
+        '[random]\n"robots[*].params.m_b" = { dist = "normal", mean = 1.0, std = -1.0 }\n'
+    )
+    with pytest.raises(SweepError) as exc:
+        load_sweep(bad)
+    text = str(exc.value)
+    assert f"{bad}: samples:" in text and "unknown key 'foo'" in text
+    assert "random.robots[*].params.m_b.std" in text
+    bad.write_text('base = "paper-sine"\n[grid]\n"controller.k1" = [-1.0]\n')
+    with pytest.raises(SweepError, match=r"controller\.k1"):
+        load_sweep(bad)
+
+
+def test_draws_depend_on_seed_and_run_only(tmp_path):
+    plan_a = load_sweep(write_sweep(tmp_path, 2, name="a.toml"))
+    plan_b = load_sweep(write_sweep(tmp_path, 5, name="b.toml"))
+    assert [plan_a.overrides(r) for r in range(N_RUNS)] == [
+        plan_b.overrides(r) for r in range(N_RUNS)
+    ]
+    ovr = plan_a.overrides(1)
+    assert len(ovr) == 1 + 4 + 6  # grid + m_b of 4 followers (not the root) + 6 attack phases
+    assert not any(o.startswith("robots[0].") for o in ovr)
+    paired = load_sweep(write_sweep(tmp_path, 2, name="p.toml", extra="paired = true\n"))
+    assert paired.overrides(0)[1:] == paired.overrides(3)[1:]  # same draws in every cell
