@@ -49,7 +49,8 @@ def mutated(draw):
             else:
                 node.pop(key)
         elif action == "replace":
-            node[key] = draw(REPLACEMENTS)
+            # copied: a later mutation must not alter the strategy's shared list / table objects
+            node[key] = copy.deepcopy(draw(REPLACEMENTS))
         elif action == "unknown" and isinstance(node[key], dict):
             node[key][draw(st.sampled_from(["tfinal", "kindd", "x", "dist", "from"]))] = 1.0
         elif action == "number" and isinstance(node[key], int | float):
