@@ -23,7 +23,7 @@ from ..control.baselines import (
     SlidingModeController,
     SlidingModeGains,
 )
-from ..control.rbf import LatticeBasis
+from ..control.rbf import CentreBasis, LatticeBasis
 from ..control.secure import SecureController, SecureGains
 from ..robots.dynamics import PAPER_ROBOT, RobotParams
 from .types import Finite, NonNegative, Positive, Strict
@@ -38,10 +38,25 @@ SECURE_GAINS = ("k1", "k2", "k3", "k4", "gamma_v", "gamma_w", "gamma_1", "gamma_
 
 
 class RBFSpec(Strict):
-    """RBFN layout: centres on the lattice levels^6 (the paper: {-1, 0, 1}^6), width eta."""
+    """RBFN layout: centres on the lattice levels^6 (the paper: {-1, 0, 1}^6), or an explicit
+    list of 6-D centres (`centres`, which then replaces the lattice); width eta."""
 
     levels: list[Finite] = Field(default_factory=lambda: [-1.0, 0.0, 1.0], min_length=1)
+    centres: list[Annotated[list[Finite], Field(min_length=6, max_length=6)]] | None = Field(
+        default=None, min_length=1
+    )
     width: Positive = 2.0
+
+    def layout(self) -> tuple:
+        """What followers must share to be vmapped together."""
+        return ("centres", len(self.centres)) if self.centres else ("lattice", len(self.levels))
+
+    @staticmethod
+    def build(specs: list[RBFSpec]):
+        width = stack([s.width for s in specs])
+        if specs[0].centres:
+            return CentreBasis(centres_=stack([s.centres for s in specs]), width=width)
+        return LatticeBasis(levels=stack([s.levels for s in specs]), width=width, dim=6)
 
 
 class SecureSpec(Strict):
@@ -68,7 +83,7 @@ class SecureSpec(Strict):
     rbf: RBFSpec = Field(default_factory=RBFSpec)
 
     def group_key(self) -> tuple:
-        return (self.kind, len(self.rbf.levels), self.compensates)
+        return (self.kind, self.rbf.layout(), self.compensates)
 
     @property
     def compensates(self) -> bool:
@@ -80,11 +95,7 @@ class SecureSpec(Strict):
             **{k: stack([getattr(s, k) for s in specs]) for k in SECURE_GAINS},
             filter_time=stack([s.filter_time for s in specs]),
         )
-        basis = LatticeBasis(
-            levels=stack([s.rbf.levels for s in specs]),
-            width=stack([s.rbf.width for s in specs]),
-            dim=6,
-        )
+        basis = RBFSpec.build([s.rbf for s in specs])
         return SecureController(gains, basis, attack_compensation=specs[0].compensates)
 
 
