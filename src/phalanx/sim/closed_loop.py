@@ -3,7 +3,8 @@ follower's controller (eqs. 7-24), with all controller states integrated alongsi
 
 Data layout: robots are indexed 0..N-1; the root leader is kinematic (its velocity is
 prescribed), every other robot is a follower with torque dynamics. Per-follower arrays have a
-leading axis in `FormationGraph.followers` order; the controller is vmapped over that axis.
+leading axis in ascending robot-index order (`ClosedLoop.followers`); each controller group is
+vmapped over its followers.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from ..disturbances import Disturbances
 from ..formation.geometry import pair_geometry, wrap_angle
 from ..formation.reference import FormationReference
 from ..network.attacks import NetworkAttacks
+from ..network.attacks import received as received_data
 from ..robots.dynamics import RobotParams, velocity_derivative
 from ..robots.kinematics import unicycle_rates
 from ..robots.leader import VelocityProfile
@@ -122,7 +124,7 @@ class ClosedLoop(eqx.Module):
         geom = pair_geometry(lead_pose, y.pose, self.sensor_offset)
         transmitted = jnp.concatenate([lead_pose[:, 2:3], lead_vel], axis=-1)
         attack = self.attacks(t)
-        received = transmitted + attack  # eq. (5)
+        received = received_data(transmitted, attack)  # eq. (5)
         ref, ref_dot = self.reference(t)
         n_f = len(self.followers)
         oracle = Oracle(params=self.robots, tau_d=self.disturbances(t), transmitted=transmitted)
