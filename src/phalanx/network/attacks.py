@@ -47,16 +47,17 @@ class NetworkAttacks(eqx.Module):
 def sum_into(t: Array, signals, targets: list[tuple[int, int]], shape: tuple[int, int]) -> Array:
     """An array of `shape` whose entry targets[k] is the sum of signals[k](t) aimed at it.
 
-    One matrix product with a constant 0/1 matrix instead of one scatter per entry: on XLA's CPU
-    backend every scatter is a separate kernel, and this runs in the innermost loop.
+    A multiply-and-sum with a constant 0/1 mask instead of one scatter per entry (or a matrix
+    product): on XLA's CPU backend every scatter and every dot is a separate kernel, and this runs
+    in the innermost loop, where a reduction fuses with its neighbours.
     """
     if not signals:
         return jnp.zeros(shape) + 0.0 * t
     values = jnp.stack([s(t) for s in signals])
-    placement = np.zeros((len(signals), shape[0] * shape[1]))
+    placement = np.zeros((len(signals), *shape))
     for k, (row, col) in enumerate(targets):
-        placement[k, row * shape[1] + col] = 1.0
-    return (values @ placement).reshape(shape)
+        placement[k, row, col] = 1.0
+    return jnp.sum(values[:, None, None] * placement, axis=0)
 
 
 def received(transmitted: Array, attack: Array) -> Array:

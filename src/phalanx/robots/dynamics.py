@@ -107,4 +107,6 @@ def velocity_derivative(p: RobotParams, velocity: Array, tau: Array, tau_d: Arra
 
 
 def _matvec(a: Array, x: Array) -> Array:
-    return jnp.einsum("...ij,...j->...i", a, x)
+    # Multiply-and-sum rather than einsum: a 2x2 product as a dot is one library call per
+    # evaluation on XLA's CPU backend, as a reduction it fuses with its neighbours.
+    return jnp.sum(a * x[..., None, :], axis=-1)

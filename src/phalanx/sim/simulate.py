@@ -20,6 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import Array
+from jax.flatten_util import ravel_pytree
 
 from ..formation.geometry import pair_geometry
 from .closed_loop import ClosedLoop, FleetState, Record
@@ -103,10 +104,6 @@ def _event_fn(guards: Guards):
     return cond_fn
 
 
-def _save_fn(t, y, args):
-    return args.record(t, y)
-
-
 class _ChunkOutput(NamedTuple):
     record: Record
     final: FleetState
@@ -117,36 +114,54 @@ class _ChunkOutput(NamedTuple):
     num_rejected: Array
 
 
+def _rms_norm(x: Array) -> Array:
+    """The RMS norm of the (flat) error estimate, as one fused reduction.
+
+    diffrax's default norm is one dot product per leaf, each a library call on the CPU backend.
+    Gradients are stopped: the norm only chooses step sizes and accepts steps, so a derivative
+    of a solution is the derivative along the steps that were taken (and sqrt has none at 0).
+    """
+    x = jax.lax.stop_gradient(x)
+    return jnp.sqrt(jnp.mean(x * x))
+
+
 @eqx.filter_jit
 def _solve_chunk(loop, y0, t0, t1, ts, settings, guards) -> _ChunkOutput:
-    """Integrate over one chunk [t0, t1] that contains no discontinuity of the vector field."""
-    term = diffrax.ODETerm(lambda t, y, args: args.vector_field(t, y))
+    """Integrate over one chunk [t0, t1] that contains no discontinuity of the vector field.
+
+    The solver sees the state as one flat vector: every stage of a Runge-Kutta step updates each
+    leaf separately, and on XLA's CPU backend each of those updates is a kernel of its own.
+    """
+    flat0, unflatten = ravel_pytree(y0)
+    term = diffrax.ODETerm(lambda t, y, args: ravel_pytree(args.vector_field(t, unflatten(y)))[0])
     if settings.method in ADAPTIVE_SOLVERS:
         solver = ADAPTIVE_SOLVERS[settings.method]()
-        controller = diffrax.PIDController(rtol=settings.rtol, atol=settings.atol)
+        controller = diffrax.PIDController(rtol=settings.rtol, atol=settings.atol, norm=_rms_norm)
     else:
         solver = FIXED_SOLVERS[settings.method]()
         controller = diffrax.ConstantStepSize()
+    guard = _event_fn(guards)
+    save_fn = lambda t, y, args: args.record(t, unflatten(y))  # noqa: E731
     sol = diffrax.diffeqsolve(
         term,
         solver,
         t0=t0,
         t1=t1,
         dt0=jnp.minimum(settings.dt, t1 - t0),
-        y0=y0,
+        y0=flat0,
         args=loop,
         saveat=diffrax.SaveAt(
-            subs=[diffrax.SubSaveAt(ts=ts, fn=_save_fn), diffrax.SubSaveAt(t1=True)]
+            subs=[diffrax.SubSaveAt(ts=ts, fn=save_fn), diffrax.SubSaveAt(t1=True)]
         ),
         stepsize_controller=controller,
-        event=diffrax.Event(_event_fn(guards)),
+        event=diffrax.Event(lambda t, y, args, **kw: guard(t, unflatten(y), args)),
         max_steps=settings.max_steps,
         throw=False,
     )
     record, final = sol.ys
     return _ChunkOutput(
         record=record,
-        final=jax.tree.map(lambda a: a[-1], final),
+        final=unflatten(final[-1]),
         t_end=sol.ts[1][-1],
         result=sol.result._value,
         stopped_by_guard=jnp.any(jnp.asarray(sol.event_mask)),
