@@ -236,3 +236,22 @@ def test_draws_depend_on_seed_and_run_only(tmp_path):
     assert not any(o.startswith("robots[0].") for o in ovr)
     paired = load_sweep(write_sweep(tmp_path, 2, name="p.toml", extra="paired = true\n"))
     assert paired.overrides(0)[1:] == paired.overrides(3)[1:]  # same draws in every cell
+
+
+def test_bundled_monte_carlo_compares_controllers_on_paired_draws():
+    """sweeps/paper-mc.toml: 1000 runs, one grid cell per controller kind, the same draws in
+    every cell, labels that name the kind, and each cell's first run is a valid scenario."""
+    from pathlib import Path
+
+    from phalanx.scenario import load_scenario
+
+    plan = load_sweep(Path(__file__).parents[2] / "sweeps" / "paper-mc.toml")
+    assert plan.n_runs == 1000
+    kinds = ["secure", "dsc-rbfn", "kinematic", "sliding-mode"]
+    assert [plan.cell_label(c) for c in range(4)] == [f"controller={k}" for k in kinds]
+    draws = [plan.overrides(c * 250 + 17)[1:] for c in range(4)]
+    assert draws[0] == draws[1] == draws[2] == draws[3]
+    assert plan.overrides(17)[1:] != plan.overrides(18)[1:]
+    for c, kind in enumerate(kinds):
+        scn = load_scenario(plan.spec.base, plan.overrides(c * 250))
+        assert scn.controller.kind == kind

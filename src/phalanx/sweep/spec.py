@@ -136,10 +136,11 @@ class SweepPlan:
         return run // self.spec.samples
 
     def cell_label(self, cell: int) -> str:
+        """`key=value, ...` of the cell; a table that only names a kind is shown as that kind."""
         if not self.grid_keys:
             return "all"
         return ", ".join(
-            f"{k}={_toml_value(v)}" for k, v in zip(self.grid_keys, self.cells[cell], strict=True)
+            f"{k}={_label_value(v)}" for k, v in zip(self.grid_keys, self.cells[cell], strict=True)
         )
 
     def overrides(self, run: int) -> list[str]:
@@ -159,6 +160,12 @@ class SweepPlan:
     def fingerprint(self) -> str:
         """Hash of the sweep file and the resolved base scenario (a resume must match it)."""
         return hashlib.sha256((self.text + "\0" + self.base_toml).encode()).hexdigest()
+
+
+def _label_value(v) -> str:
+    if isinstance(v, dict) and set(v) == {"kind"}:
+        return str(v["kind"])
+    return _toml_value(v)
 
 
 def _toml_value(v) -> str:
