@@ -1,12 +1,17 @@
-"""Cost vs fleet size: one leader and N followers in a binary tree, N = 4, 16, 64, 256, 1024.
+"""Cost vs fleet size: one leader and N followers in a two-level tree, N = 4, 16, 64, 256, 1024.
 
     python benchmarks/bench_scaling.py [--sizes 4,16,64,256,1024] [--t-final 2]
 
-The tree scenario is generated as a TOML-like dict (robots, formation.edges, ...) and validated by
-phalanx.scenario.validate_scenario: follower k follows robot (k - 1) // 2, psi_d alternates
-+-pi/4, children are placed behind their leader at the desired distance. Reported: compile time
-and wall time per simulated second (excluding compilation), so < 1 means faster than real time.
-Numbers: docs/sweeps.md.
+The tree scenario is generated as a dict (robots, formation.edges, ...) and validated by
+phalanx.scenario.validate_scenario. The root leader has B = ceil(sqrt(N)) followers; every other
+follower follows one of them (round robin), so the depth is 2 whatever N (a binary tree of 64
+followers is 6 levels deep and its errors grow along the chains until it diverges: that measures
+string stability, not the engine). Siblings fan out over psi_d in [-pi/3, pi/3] at l_d = 3 m
+(level 1) or 3 + 1.5 (rank mod 3) m (level 2), and start at their desired places, at rest. Every
+follower runs the paper's secure controller (729 RBF nodes: 1,470 states per follower).
+Reported: compile time and wall time per simulated second (excluding compilation), so < 1 means
+faster than real time, and the cost per step and follower (constant = linear in N).
+Numbers: README.md and docs/sweeps.md.
 """
 
 from __future__ import annotations
@@ -24,26 +29,37 @@ import phalanx  # noqa: F401
 
 
 def tree_scenario(n_followers: int, t_final: float) -> dict:
-    l_d = 3.0
+    branching = max(1, math.ceil(math.sqrt(n_followers)))
+    leader_of = {k: 0 if k <= branching else 1 + (k - branching - 1) % branching
+                 for k in range(1, n_followers + 1)}  # fmt: skip
+    children: dict[int, list[int]] = {}
+    for k, lead in leader_of.items():
+        children.setdefault(lead, []).append(k)
     poses = {0: (0.0, 0.0, math.pi / 2)}
     robots = [{"id": 0, "pose": [0.0, 0.0, math.pi / 2]}]
     edges = []
-    for k in range(1, n_followers + 1):
-        lead = (k - 1) // 2
-        psi_d = math.pi / 4 if k % 2 else -math.pi / 4
+    for k in range(1, n_followers + 1):  # leaders come before their followers
+        lead = leader_of[k]
+        siblings = children[lead]
+        rank = siblings.index(k)
+        psi_d = (
+            0.0
+            if len(siblings) == 1
+            else -math.pi / 3 + 2 * math.pi / 3 * rank / (len(siblings) - 1)
+        )
+        l_d = 3.0 if lead == 0 else 3.0 + 1.5 * (rank % 3)
         lx, ly, lth = poses[lead]
-        # behind the leader (its heading pi/2 at t = 0), spread sideways by psi_d
-        x = lx + l_d * math.sin(psi_d) * (1.0 + 0.2 * (lead > 0))
-        y = ly - l_d * math.cos(psi_d)
+        # behind the leader (heading pi/2 at t = 0), spread sideways by psi_d
+        x, y = lx + l_d * math.sin(psi_d), ly - l_d * math.cos(psi_d)
         poses[k] = (x, y, lth)
         robots.append({"id": k, "pose": [x, y, lth]})
-        edges.append({"leader": lead, "follower": k, "psi_d": psi_d})
+        edges.append({"leader": lead, "follower": k, "l_d": l_d, "psi_d": psi_d})
     return {
         "name": f"tree-{n_followers}",
         "sim": {"t_final": t_final, "sample_rate": 10.0},
         "robots": robots,
         "leader": {"robot": 0, "v": [{"kind": "constant", "value": 0.5}]},
-        "formation": {"l_d": l_d, "sensor_offset": 0.3, "edges": edges},
+        "formation": {"l_d": 3.0, "sensor_offset": 0.3, "edges": edges},
         "attacks": [
             {
                 "transmitter": 0,
@@ -62,7 +78,7 @@ def main() -> None:
     from phalanx.scenario import build, validate_scenario
     from phalanx.sim.simulate import simulate
 
-    print(f"binary tree, t_final = {args.t_final} s, tsit5 rtol 1e-6 atol 1e-8, 10 Hz output")
+    print(f"two-level tree, t_final = {args.t_final} s, tsit5 rtol 1e-6 atol 1e-8, 10 Hz output")
     for n in [int(s) for s in args.sizes.split(",") if s]:
         scn = validate_scenario(tree_scenario(n, args.t_final), f"tree-{n}")
         b = build(scn)
@@ -76,7 +92,8 @@ def main() -> None:
         status = "ok" if traj.failure is None else traj.failure.message(b.robot_ids)
         print(
             f"N = {n:5d}: {dt / args.t_final:8.3f} s per simulated s "
-            f"({traj.num_steps} steps, {1e3 * dt / max(traj.num_steps, 1):.2f} ms/step; "
+            f"({traj.num_steps} steps, {1e3 * dt / max(traj.num_steps, 1):.2f} ms/step, "
+            f"{1e6 * dt / max(traj.num_steps, 1) / n:.0f} us/step/follower; "
             f"first call incl. compile {first:.1f} s; {status})",
             flush=True,
         )

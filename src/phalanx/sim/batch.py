@@ -4,7 +4,7 @@ Runs of a batch must share the structure of their ClosedLoop and initial state (
 leaf shapes, static fields), the solver settings, the guards, the sample times and the chunk plan
 (the same discontinuity times): `structure_key` says when two runs can be batched together.
 Their ClosedLoop pytrees and initial states are stacked (`jax.tree.map(jnp.stack)`) and the
-chunked integration of `sim/simulate.py` (`plan_chunks`, `_solve_chunk`) is vmapped over the
+chunked integration of `sim/simulate.py` (`plan_chunks`, `solve_chunk`) is vmapped over the
 batch axis.
 
 Fixed batch width. A batch is always padded to `width` lanes (copies of the last run), so the
@@ -38,16 +38,16 @@ import numpy as np
 
 from .closed_loop import ClosedLoop, FleetState, Record
 from .simulate import (
+    ChunkOutput,
     Failure,
     Guards,
     SolverSettings,
     Trajectory,
-    _ChunkOutput,
     _diagnose,
     _guard_violations,
-    _solve_chunk,
     plan_chunks,
     sample_times,
+    solve_chunk,
 )
 
 
@@ -75,9 +75,9 @@ def _stack(trees: Sequence):
 
 
 @eqx.filter_jit
-def _solve_chunk_batch(loops, ys, t0, t1, ts, settings, guards) -> _ChunkOutput:
-    """`_solve_chunk` vmapped over a leading batch axis of `loops` and `ys` (shared times)."""
-    return jax.vmap(lambda loop, y: _solve_chunk(loop, y, t0, t1, ts, settings, guards))(loops, ys)
+def _solve_chunk_batch(loops, ys, t0, t1, ts, settings, guards) -> ChunkOutput:
+    """`solve_chunk` vmapped over a leading batch axis of `loops` and `ys` (shared times)."""
+    return jax.vmap(lambda loop, y: solve_chunk(loop, y, t0, t1, ts, settings, guards))(loops, ys)
 
 
 def _lane(tree, k: int):
@@ -135,7 +135,7 @@ def simulate_batch(
             record0 = jax.tree.map(
                 lambda a: np.asarray(a)[None], loops[k].record(jnp.asarray(0.0), y0s[k])
             )
-            probe = _ChunkOutput(
+            probe = ChunkOutput(
                 record0, y0s[k], np.asarray(0.0), np.asarray(0), np.asarray(True), 0, 0
             )
             failure[k] = _diagnose(loops[k], probe, 0.0, guards)

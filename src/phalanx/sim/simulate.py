@@ -104,7 +104,7 @@ def _event_fn(guards: Guards):
     return cond_fn
 
 
-class _ChunkOutput(NamedTuple):
+class ChunkOutput(NamedTuple):
     record: Record
     final: FleetState
     t_end: Array
@@ -126,8 +126,13 @@ def _rms_norm(x: Array) -> Array:
 
 
 @eqx.filter_jit
-def _solve_chunk(loop, y0, t0, t1, ts, settings, guards) -> _ChunkOutput:
+def solve_chunk(loop, y0, t0, t1, ts, settings, guards) -> ChunkOutput:
     """Integrate over one chunk [t0, t1] that contains no discontinuity of the vector field.
+
+    A pure, jit-compiled function of its array inputs and differentiable in reverse mode (diffrax's
+    checkpointed adjoint): `jax.grad` of a cost of `record` with respect to any leaf of `loop`
+    (gains, robot parameters, attack amplitudes) or of `y0` is exact for the steps taken
+    (tests/sim/test_gradients.py). `simulate` chains chunks on the host and is not traceable.
 
     The solver sees the state as one flat vector: every stage of a Runge-Kutta step updates each
     leaf separately, and on XLA's CPU backend each of those updates is a kernel of its own.
@@ -159,7 +164,7 @@ def _solve_chunk(loop, y0, t0, t1, ts, settings, guards) -> _ChunkOutput:
         throw=False,
     )
     record, final = sol.ys
-    return _ChunkOutput(
+    return ChunkOutput(
         record=record,
         final=unflatten(final[-1]),
         t_end=sol.ts[1][-1],
@@ -235,14 +240,14 @@ def simulate(
     if any(np.any(v) for v in _guard_violations(loop, y0, guards).values()):
         # Already failed at t = 0: keep the initial sample and say why.
         record0 = jax.tree.map(lambda a: np.asarray(a)[None], loop.record(jnp.asarray(0.0), y0))
-        probe = _ChunkOutput(record0, y0, np.asarray(0.0), np.asarray(0), np.asarray(True), 0, 0)
+        probe = ChunkOutput(record0, y0, np.asarray(0.0), np.asarray(0), np.asarray(True), 0, 0)
         failure = _diagnose(loop, probe, 0.0, guards)
         return Trajectory(ts[:1], record0, failure, 0, 0)
     for chunk in chunks:
         t_pad = np.full(width, chunk.t1)
         t_pad[: len(chunk.samples)] = ts[chunk.samples]
         try:
-            out = _solve_chunk(
+            out = solve_chunk(
                 loop, y, jnp.asarray(chunk.t0), jnp.asarray(chunk.t1), jnp.asarray(t_pad),
                 settings, guards,
             )  # fmt: skip
@@ -281,7 +286,7 @@ _GUARD_TEXT = {
 }
 
 
-def _diagnose(loop: ClosedLoop, out: _ChunkOutput, t_end: float, guards: Guards) -> Failure:
+def _diagnose(loop: ClosedLoop, out: ChunkOutput, t_end: float, guards: Guards) -> Failure:
     """Turn a chunk that ended early into a Failure naming robot, quantity and time."""
     y_last = out.final
     violations = {k: np.asarray(v) for k, v in _guard_violations(loop, y_last, guards).items()}

@@ -1,0 +1,50 @@
+"""The engine is differentiable end to end: reverse-mode gradients through `solve_chunk` (the
+plant, the network, the secure controller and diffrax's solve) equal central finite differences.
+
+With fixed steps (rk4) the program is the same smooth function for every parameter value, so
+the two agree to finite-difference accuracy. With adaptive steps the gradient is that of the
+steps actually taken, while a finite difference also sees the step sizes move with the
+parameter (at the scale of the tolerance): they agree only to about rtol / h."""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import pytest
+
+from phalanx.scenario import build, load_scenario
+from phalanx.sim.simulate import solve_chunk
+
+T = 0.3
+
+
+@pytest.fixture(scope="module", params=["rk4", "tsit5"])
+def problem(request):
+    # {-1, 1}^6 = 64 RBF nodes instead of 729: the same code path, a smaller program to compile
+    overrides = [f"sim.t_final={T}", "controller.rbf.levels=[-1, 1]", "sim.dt=2e-3"]
+    built = build(load_scenario("paper-sine", [*overrides, f"sim.solver={request.param!r}"]))
+    return built, jnp.linspace(0.0, T, 31), request.param
+
+
+def _cost(built, ts, k1=None, mass_scale=None):
+    loop = built.loop
+    if k1 is not None:
+        gains = lambda lp: lp.controllers[0].controller.gains.k1  # noqa: E731
+        loop = eqx.tree_at(gains, loop, jnp.full_like(gains(loop), k1))
+    if mass_scale is not None:
+        loop = eqx.tree_at(lambda lp: lp.robots.m_b, loop, loop.robots.m_b * mass_scale)
+    out = solve_chunk(loop, built.y0, jnp.asarray(0.0), jnp.asarray(T), ts, built.settings,
+                      built.guards)  # fmt: skip
+    return jnp.sum(out.record.e1**2) + jnp.sum(out.record.e2**2)
+
+
+@pytest.mark.parametrize("which", ["k1", "mass_scale"])
+def test_reverse_mode_gradient_matches_finite_differences(problem, which):
+    built, ts, solver = problem
+    x0, h = (5.0, 1e-4) if which == "k1" else (1.0, 1e-5)
+    cost = lambda x: _cost(built, ts, **{which: x})  # noqa: E731
+    grad = float(jax.grad(cost)(x0))
+    fd = float((cost(x0 + h) - cost(x0 - h)) / (2 * h))
+    assert abs(grad) > 1e-6  # the parameter matters, so the comparison means something
+    assert grad == pytest.approx(fd, rel=1e-6 if solver == "rk4" else 1e-3)
