@@ -76,7 +76,14 @@ def _stack(trees: Sequence):
 
 @eqx.filter_jit
 def _solve_chunk_batch(loops, ys, t0, t1, ts, settings, guards) -> ChunkOutput:
-    """`solve_chunk` vmapped over a leading batch axis of `loops` and `ys` (shared times)."""
+    """`solve_chunk` vmapped over a leading batch axis of `loops` and `ys` (shared times).
+
+    One lane is the single-run program with a unit axis added: vmap would turn its control flow
+    into batched selects and make every step about 40 % dearer (benchmarks/bench_batch.py).
+    """
+    if jax.tree.leaves(ys)[0].shape[0] == 1:
+        out = solve_chunk(_lane(loops, 0), _lane(ys, 0), t0, t1, ts, settings, guards)
+        return jax.tree.map(lambda a: a[None], out)
     return jax.vmap(lambda loop, y: solve_chunk(loop, y, t0, t1, ts, settings, guards))(loops, ys)
 
 
