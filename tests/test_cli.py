@@ -7,6 +7,7 @@ traceback. Every run reuses the compiled program of tests/test_results.py (paper
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import tomllib
@@ -413,3 +414,16 @@ def test_validate_bad_baseline_gains_name_the_key_path(runner):
     )  # fmt: skip
     assert result.exit_code == 2
     assert "paper-sine: robots[2].controller.phi_s: Input should be greater than 0" in result.stderr
+
+
+def test_a_real_run_puts_the_solver_in_the_persistent_cache(tmp_path):
+    """The console script sets EQX_ON_ERROR before equinox is imported, so the compiled solve
+    has no host callbacks and JAX writes it to the persistent cache (a second run loads it)."""
+    cache = tmp_path / "cache"
+    env = {k: v for k, v in os.environ.items() if k != "EQX_ON_ERROR"}
+    env["PHALANX_CACHE_DIR"] = str(cache)
+    cmd = [sys.executable, "-m", "phalanx.cli", "run", "paper-sine", "--set", "sim.t_final=0.2",
+           "--no-figures", "--out", str(tmp_path / "out")]  # fmt: skip
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=tmp_path, env=env)
+    assert proc.returncode == 0, proc.stderr
+    assert list(cache.glob("jit_solve_chunk-*")), sorted(p.name for p in cache.iterdir())[:20]

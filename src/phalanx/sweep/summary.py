@@ -104,13 +104,16 @@ def histograms(ds: xr.Dataset, attrs: dict, out: Path, metrics=("rms_e1", "rms_e
         n_fin = np.isfinite(v_all).sum(axis=1)
         total = np.where(np.isfinite(v_all), v_all, 0.0).sum(axis=1)
         values = np.where(n_fin > 0, total / np.maximum(n_fin, 1), np.nan)  # fleet mean
-        finite = values[ok & np.isfinite(values)]
-        bins = np.histogram_bin_edges(finite, bins=30) if finite.size else 10
         for cell, label in enumerate(labels):
             ax = axes[cell // cols][cell % cols]
             v = values[(ds.cell.values == cell) & ok]
             v = v[np.isfinite(v)]
-            ax.hist(v, bins=bins, color="tab:blue", alpha=0.8)
+            # each cell on its own range: controllers' errors differ by orders of magnitude
+            ax.hist(v, bins=np.histogram_bin_edges(v, bins=30) if v.size else 10,
+                    color="tab:blue", alpha=0.8)  # fmt: skip
+            if v.size:
+                ax.axvline(v.mean(), color="k", lw=1, ls="--", label=f"mean {v.mean():.4g}")
+                ax.legend(fontsize=7)
             ax.set_title(label, fontsize=8)
             ax.set_xlabel(f"{m} (fleet mean)")
             ax.set_ylabel("runs")
