@@ -72,17 +72,19 @@ def test_lattice_node_ordering(x):
     assert np.sum(phi == 1.0) == 1
 
 
+@pytest.mark.parametrize("dim", [1, 2, 3, 4])  # odd and even splits into two half-lattices
 @settings(max_examples=30, deadline=None)
 @given(
-    st.lists(st.floats(-2.0, 2.0), min_size=3, max_size=3).map(np.array),
+    st.lists(st.floats(-2.0, 2.0), min_size=4, max_size=4).map(np.array),
     st.floats(0.3, 5.0),
 )
-def test_asymmetric_lattice_order(x, eta):
+def test_asymmetric_lattice_order(dim, x, eta):
     """Unequally spaced, asymmetric levels: an ordering or level-mixing error cannot hide."""
     levels = (-1.0, 0.25, 2.0, 3.5)
-    basis = LatticeBasis(levels=jnp.asarray(levels), width=jnp.asarray(eta), dim=3)
-    grid = np.array(list(itertools.product(levels, repeat=3)))
-    assert basis.size == 64
+    x = x[:dim]
+    basis = LatticeBasis(levels=jnp.asarray(levels), width=jnp.asarray(eta), dim=dim)
+    grid = np.array(list(itertools.product(levels, repeat=dim)))
+    assert basis.size == 4**dim
     np.testing.assert_array_equal(np.asarray(basis.centres()), grid)
     np.testing.assert_allclose(
         np.asarray(evaluate(basis, jnp.asarray(x))), naive(x, grid, eta), rtol=1e-12

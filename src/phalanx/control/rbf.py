@@ -36,6 +36,8 @@ class LatticeBasis(eqx.Module):
     def __call__(self, x: Array) -> Array:
         """Phi(X), shape (K^dim,), for one input X of shape (dim,)."""
         half = self.dim // 2
+        if half == 0:  # one axis: nothing to split
+            return _gaussians(x, _lattice(self.levels, self.dim), self.width)
         first = _gaussians(x[:half], _lattice(self.levels, half), self.width)
         second = _gaussians(x[half:], _lattice(self.levels, self.dim - half), self.width)
         return (first[:, None] * second[None, :]).reshape(-1)  # C order: first half slowest

@@ -134,8 +134,8 @@ def solve_chunk(loop, y0, t0, t1, ts, settings, guards) -> ChunkOutput:
     (gains, robot parameters, attack amplitudes) or of `y0` is exact for the steps taken
     (tests/sim/test_gradients.py). `simulate` chains chunks on the host and is not traceable.
 
-    The solver sees the state as one flat vector: every stage of a Runge-Kutta step updates each
-    leaf separately, and on XLA's CPU backend each of those updates is a kernel of its own.
+    The solver sees the state as one flat vector: on a pytree, every stage of a Runge-Kutta step
+    would update each leaf separately, and on XLA's CPU backend each update is a kernel of its own.
     """
     flat0, unflatten = ravel_pytree(y0)
     term = diffrax.ODETerm(lambda t, y, args: ravel_pytree(args.vector_field(t, unflatten(y)))[0])
