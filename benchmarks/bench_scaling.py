@@ -5,8 +5,8 @@
 The tree scenario is generated as a dict (robots, formation.edges, ...) and validated by
 phalanx.scenario.validate_scenario. The root leader has B = ceil(sqrt(N)) followers; every other
 follower follows one of them (round robin), so the depth is 2 whatever N (a binary tree of 64
-followers is 6 levels deep and its errors grow along the chains until it diverges: that measures
-string stability, not the engine). Siblings fan out over psi_d in [-pi/3, pi/3] at l_d = 3 m
+followers is 6 levels deep and diverged: a deep chain tests the formation, not the engine).
+Siblings fan out over psi_d in [-pi/3, pi/3] at l_d = 3 m
 (level 1) or 3 + 1.5 (rank mod 3) m (level 2), and start at their desired places, at rest. Every
 follower runs the paper's secure controller (729 RBF nodes: 1,470 states per follower).
 Reported: compile time and wall time per simulated second (excluding compilation), so < 1 means
