@@ -139,10 +139,9 @@ def total_variation_rate(
     return tv.sum("time") / (float(w.time[-1]) - float(w.time[0]))
 
 
-def _spectrum(da: xr.DataArray, t_start: float, t_end: float | None, dim: str | None):
-    """(frequencies [Hz], power per frequency summed over `dim`, as an array (..., freq))."""
-    w = window(da, t_start, t_end)
-    rest = [d for d in w.dims if d not in ("time", dim)]
+def _spectrum(w: xr.DataArray, rest: list[str], dim: str | None):
+    """(frequencies [Hz], power per frequency of the windowed `w` summed over `dim`, as an
+    array (*rest, freq))."""
     x = w.transpose(*rest, *([dim] if dim in w.dims else []), "time").values
     x = x - x.mean(-1, keepdims=True)
     dt = float(np.median(np.diff(w.time.values)))
@@ -150,7 +149,7 @@ def _spectrum(da: xr.DataArray, t_start: float, t_end: float | None, dim: str | 
     if dim in w.dims:
         power = power.sum(-2)
     freqs = np.fft.rfftfreq(x.shape[-1], dt)
-    return freqs, power, rest, w
+    return freqs, power
 
 
 def high_frequency_fraction(
@@ -167,7 +166,7 @@ def high_frequency_fraction(
     rest = [d for d in w.dims if d not in ("time", dim)]
     if w.sizes["time"] < 4:
         return _empty(w, rest)
-    freqs, power, rest, w = _spectrum(da, t_start, t_end, dim)
+    freqs, power = _spectrum(w, rest, dim)
     total = power[..., freqs > 0].sum(-1)
     high = power[..., freqs > cutoff].sum(-1)
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -187,7 +186,7 @@ def dominant_frequency(
     rest = [d for d in w.dims if d not in ("time", dim)]
     if w.sizes["time"] < 4:
         return _empty(w, rest)
-    freqs, power, rest, w = _spectrum(da, t_start, t_end, dim)
+    freqs, power = _spectrum(w, rest, dim)
     hi = freqs > cutoff
     if not hi.any():
         return _empty(w, rest)
