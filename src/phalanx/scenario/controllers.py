@@ -59,6 +59,9 @@ class RBFSpec(Strict):
         return LatticeBasis(levels=stack([s.levels for s in specs]), width=width, dim=6)
 
 
+Pair = Annotated[list[Positive], Field(min_length=2, max_length=2)]
+
+
 class SecureSpec(Strict):
     """The paper's secure controller, eqs. (7)-(24); defaults are the gains of Section 4."""
 
@@ -75,9 +78,7 @@ class SecureSpec(Strict):
     sigma_2: Positive = 0.002
     sigma_3: Positive = 0.002
     sigma_4: Positive = 0.002
-    filter_time: Annotated[list[Positive], Field(min_length=2, max_length=2)] = Field(
-        default_factory=lambda: [0.01, 0.01]
-    )
+    filter_time: Pair = Field(default_factory=lambda: [0.01, 0.01])
     eps: Positive = 0.5
     attack_compensation: bool = True
     rbf: RBFSpec = Field(default_factory=RBFSpec)
@@ -108,9 +109,6 @@ class DscRbfnSpec(SecureSpec):
     @property
     def compensates(self) -> bool:
         return False
-
-
-Pair = Annotated[list[Positive], Field(min_length=2, max_length=2)]
 
 
 class NominalModelSpec(Strict):
