@@ -14,6 +14,23 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
+# One XLA thread per process: the closed loop is a long chain of small kernels, for which
+# intra-op threading only adds synchronisation (sweeps parallelise over processes instead).
+XLA_SINGLE_THREAD = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+
+
+def set_process_defaults() -> None:
+    """Environment defaults of a phalanx process (the CLI, `python -m phalanx.sweep`, sweep
+    workers); effective only before equinox is imported and XLA starts, so entry points call it
+    first. A value already set by the user wins.
+
+    EQX_ON_ERROR=nan: equinox's runtime checks inside diffrax otherwise embed host callbacks,
+    which keep the compiled program out of JAX's persistent cache; with "nan" they poison the
+    result instead, and our own guards report any NaN with robot, quantity and time.
+    """
+    os.environ.setdefault("XLA_FLAGS", XLA_SINGLE_THREAD)
+    os.environ.setdefault("EQX_ON_ERROR", "nan")
+
 
 def compilation_cache_dir() -> Path:
     """Where compiled XLA programs are kept between processes (override: PHALANX_CACHE_DIR)."""

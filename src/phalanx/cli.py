@@ -7,27 +7,19 @@ quantity and time, and exits with code 1.
 
 from __future__ import annotations
 
-import os
 import sys
 import tempfile
 from pathlib import Path
 from typing import Annotated
 
-# Before anything imports equinox (it reads EQX_ON_ERROR once, on import) or starts XLA:
-# One XLA thread per process: the closed loop is a long chain of small kernels, for which
-# intra-op threading only adds synchronisation (sweeps parallelise over processes instead).
-os.environ.setdefault(
-    "XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
-)
-# equinox's runtime checks inside diffrax otherwise embed host callbacks, which keep the compiled
-# program out of JAX's persistent cache; with "nan" they poison the result instead, and our own
-# guards report any NaN with robot, quantity and time.
-os.environ.setdefault("EQX_ON_ERROR", "nan")
+from ._jax import set_process_defaults
 
-import typer
-from rich.console import Console
-from rich.markup import escape
-from rich.table import Table
+set_process_defaults()  # before anything imports equinox or starts XLA
+
+import typer  # noqa: E402
+from rich.console import Console  # noqa: E402
+from rich.markup import escape  # noqa: E402
+from rich.table import Table  # noqa: E402
 
 app = typer.Typer(
     name="phalanx",

@@ -1,14 +1,15 @@
 """`python -m phalanx.sweep sweep|summary|replay ...` (the same commands as `phalanx`)."""
 
-import os
+from .._jax import set_process_defaults
 
-import typer
+set_process_defaults()  # before anything imports equinox or starts XLA
 
-from .commands import register
+import typer  # noqa: E402
+
+from .commands import register  # noqa: E402
 
 app = typer.Typer(no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False)
 register(app)
 
 if __name__ == "__main__":
-    os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false")
     app()

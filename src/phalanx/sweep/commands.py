@@ -7,7 +7,6 @@ computed (a crashed task) give exit code 1 and are computed by `--resume`.
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from typing import Annotated
 
@@ -192,11 +191,10 @@ def replay(
 ) -> None:
     """Re-simulate one run of a sweep with its full time series (result.nc, scenario.toml, as
     `phalanx run` writes them) and check that its metrics equal the stored ones bit for bit."""
+    import phalanx
+
     from . import store
     from .replay import replay as do_replay
-
-    os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false")
-    import phalanx
 
     phalanx.enable_compilation_cache()
     from ..results import save

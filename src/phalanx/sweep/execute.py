@@ -8,14 +8,13 @@ overrides, what to keep), so a chunk gives the same bits on any worker, in any o
 from __future__ import annotations
 
 import json
-import os
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 import xarray as xr
 
-XLA_SINGLE_THREAD = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+from .._jax import set_process_defaults
 
 
 @dataclass(frozen=True)
@@ -47,7 +46,7 @@ class ChunkResult:
 
 def _ensure_worker_setup() -> None:
     """On a worker: XLA single threaded (if JAX is not initialised yet), float64, the cache."""
-    os.environ.setdefault("XLA_FLAGS", XLA_SINGLE_THREAD)
+    set_process_defaults()
     import phalanx
 
     phalanx.enable_compilation_cache()

@@ -16,8 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .._jax import XLA_SINGLE_THREAD, set_process_defaults
 from . import store
-from .execute import XLA_SINGLE_THREAD, ChunkJob, ChunkResult, run_chunk
+from .execute import ChunkJob, ChunkResult, run_chunk
 from .spec import SweepPlan
 
 
@@ -193,7 +194,7 @@ def run_sweep(
             on_chunk(res)
 
     if workers == 0 and scheduler is None:
-        os.environ.setdefault("XLA_FLAGS", XLA_SINGLE_THREAD)
+        set_process_defaults()
         for job in jobs:
             accept(run_chunk(job))
     elif jobs:
