@@ -12,12 +12,11 @@ threaded), each task one batch. The numbers are in docs/sweeps.md.
 from __future__ import annotations
 
 import argparse
-import os
 import time
 
-os.environ.setdefault(
-    "XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
-)
+from phalanx._jax import set_process_defaults
+
+set_process_defaults()  # the XLA flags and EQX_ON_ERROR of the phalanx command
 
 import numpy as np
 
@@ -63,7 +62,7 @@ def run_batches(builts, width):
 
 
 def dask_task(seed: int, n: int, t_final: float, width: int) -> float:
-    os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false")
+    set_process_defaults()
     builts = make_builts(n, t_final, seed)
     t = time.perf_counter()
     if width == 1:

@@ -18,12 +18,11 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import time
 
-os.environ.setdefault(
-    "XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
-)
+from phalanx._jax import set_process_defaults
+
+set_process_defaults()  # the XLA flags and EQX_ON_ERROR of the phalanx command
 
 import phalanx  # noqa: F401
 

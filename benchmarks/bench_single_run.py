@@ -1,5 +1,6 @@
 """Single-run speed of `paper-sine`: compile time, run time, and the same run by the independent
-NumPy/SciPy reference (tests/reference/), as a ratio measured in one process.
+NumPy/SciPy reference (tests/reference/), as a ratio measured in one process; and the stepping
+floor (benchmarks/_floor.py): what diffrax alone costs for this run's steps and state size.
 
     python benchmarks/bench_single_run.py [--horizon 80] [--repeats 3] [--reference-horizon 80]
 
@@ -14,7 +15,12 @@ import sys
 import time
 from pathlib import Path
 
+import jax
 import numpy as np
+
+from phalanx._jax import set_process_defaults
+
+set_process_defaults()  # the XLA flags and EQX_ON_ERROR of the phalanx command
 
 import phalanx
 from phalanx.scenario import build, load_scenario
@@ -22,6 +28,9 @@ from phalanx.sim.simulate import simulate
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from reference.closed_loop_numpy import simulate_reference
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _floor import step_floor
 
 
 def engine_run(built, horizon: float):
@@ -60,6 +69,10 @@ def main() -> None:
         else run
     )
 
+    n_states = sum(leaf.size for leaf in jax.tree.leaves(built.y0))
+    attempted = traj.num_steps + traj.num_rejected
+    floor = step_floor(n_states, built.settings) * attempted
+
     print(f"phalanx {phalanx.__version__}, paper-sine")
     print(
         f"engine: compile {compile_time:.1f} s, run {run:.2f} s for {args.horizon:g} s "
@@ -67,6 +80,11 @@ def main() -> None:
     )
     print(f"reference (NumPy/SciPy DOP853, rtol 1e-9): {ref_time:.1f} s for {h:g} s")
     print(f"speed-up engine vs reference over {h:g} s: {ref_time / engine_same:.0f}x")
+    print(
+        f"stepping floor ({built.settings.method}, {n_states} states, {attempted} attempted steps, "
+        f"a vector field that costs nothing): {floor:.2f} s = {floor / run:.0%} of the run; "
+        f"{1e6 * floor / attempted:.0f} of {1e6 * run / attempted:.0f} us per step"
+    )
 
 
 def _timed(fn) -> float:
