@@ -136,3 +136,16 @@ def test_empty_window_gives_nan():
     assert np.isnan(float(mt.iae(e, 30.0).item()))
     assert np.isnan(float(mt.settling_time(e, 0.1, 30.0).item()))
     assert np.isnan(float(mt.total_variation_rate(e, 30.0, dim="none").item()))
+
+
+def test_run_metrics_draws_from_both_tables():
+    ds = _result()
+    assert tuple(mt.formation_table(ds, 2.0).data_vars) == mt.FORMATION_COLUMNS
+    assert set(mt.RUN_METRICS) == set(mt.FORMATION_COLUMNS) | set(mt.COMPARISON_COLUMNS)
+    names = ("max_e1", "hf_tau", "a_hat_v_max", "rms_e2")
+    got = mt.run_metrics(ds, names, t_start=2.0)
+    assert tuple(got.data_vars) == names  # in the order asked for
+    formation, comparison = mt.formation_table(ds, 2.0), mt.comparison_table(ds, 2.0)
+    for n in names:
+        want = formation[n] if n in formation else comparison[n]
+        np.testing.assert_array_equal(got[n].values, want.values)

@@ -281,6 +281,22 @@ def comparison_table(
     return table
 
 
+FORMATION_COLUMNS = ("rms_e1", "max_e1", "rms_e2", "max_e2", "peak_tau")
+# Every per-follower metric a sweep can keep: formation_table's, then comparison_table's others.
+RUN_METRICS = (*FORMATION_COLUMNS, *(k for k in COMPARISON_COLUMNS if k not in FORMATION_COLUMNS))
+
+
+def run_metrics(ds: xr.Dataset, names: tuple[str, ...], t_start: float = 10.0) -> xr.Dataset:
+    """The per-follower metrics `names` (any of RUN_METRICS) of one run, windowed at t_start;
+    comparison_table (spectra, settling, a_hat) is computed only if one of its columns is asked."""
+    table = formation_table(ds, t_start)
+    extra = [n for n in names if n not in table]
+    if extra:
+        comparison = comparison_table(ds, t_start)
+        table = table.assign({n: comparison[n] for n in extra})
+    return table[list(names)]
+
+
 def formation_summary(table: xr.Dataset) -> xr.Dataset:
     """Formation rows of a per-follower table: mean and max over the followers (NaN-aware)."""
     return xr.concat(

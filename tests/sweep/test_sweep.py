@@ -8,8 +8,13 @@ import json
 import math
 
 import numpy as np
+import pandas as pd
 import pytest
 import typer
+import xarray as xr
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy import stats
 from typer.testing import CliRunner
 
 from phalanx.sweep import store
@@ -185,6 +190,9 @@ def test_cli_summary_and_replay(cli, inline_store, tmp_path):
     assert "95 % CI" in res.stdout and "rms_e1" in res.stdout
     assert (tmp_path / "fig" / "hist_rms_e1.png").is_file()
     assert (tmp_path / "fig" / "hist_rms_e2.png").is_file()
+    drivers = pd.read_csv(tmp_path / "fig" / "drivers.csv")  # 3 ok runs: nothing beyond chance
+    assert {"input", "spearman", "n"} <= set(drivers.columns) and (drivers.n == 3).all()
+    assert "no random input moves a metric beyond chance" in res.stdout
     res = cli("replay", str(inline_store), "2", "--out", str(tmp_path / "r2"))
     assert res.exit_code == 0, res.output
     assert "bit for bit" in res.stdout
@@ -255,3 +263,78 @@ def test_bundled_monte_carlo_compares_controllers_on_paired_draws():
     for c, kind in enumerate(kinds):
         scn = load_scenario(plan.spec.base, plan.overrides(c * 250))
         assert scn.controller.kind == kind
+
+
+def test_sweep_keeps_comparison_metrics(tmp_path):
+    """Chattering and attack-estimate metrics can be kept per run, and replay checks them."""
+    from phalanx.metrics import comparison_table
+    from phalanx.results import load
+
+    sweep = tmp_path / "m.toml"
+    sweep.write_text(
+        'base = "paper-sine"\nset = ["sim.t_final=1.0"]\nsamples = 2\nmetrics_t_start = 0.5\n'
+        'metrics = ["rms_e1", "hf_tau", "tv_tau", "a_hat_v_max"]\nfull_series = [1]\n'
+        '[random]\n"robots[*].params.m_b" = { dist = "relative", p = 0.2 }\n'
+    )
+    run_sweep(load_sweep(sweep), tmp_path / "store", workers=0)
+    ds = store.open_runs(tmp_path / "store")
+    assert store.read_attrs(tmp_path / "store")["metrics"] == [
+        "rms_e1", "hf_tau", "tv_tau", "a_hat_v_max"
+    ]  # fmt: skip
+    full = comparison_table(load(tmp_path / "store" / "full" / "run-000001.nc"), t_start=0.5)
+    for m in ("hf_tau", "tv_tau", "a_hat_v_max"):
+        want = full[m].sel(robot=list(ds.follower.values)).values
+        np.testing.assert_array_equal(ds[m].sel(run=1).values, want)
+        assert np.isfinite(want).all() and (want > 0).all()
+    assert replay(tmp_path / "store", 0).identical
+    sweep.write_text(sweep.read_text().replace('"a_hat_v_max"', '"a_hat_max"'))
+    with pytest.raises(SweepRefused, match=r"unknown metric.*a_hat_max.*available: rms_e1"):
+        run_sweep(load_sweep(sweep), tmp_path / "store2", workers=0)
+
+
+def _synthetic_store(n: int = 40):
+    rng = np.random.default_rng(3)
+    mass, phase = rng.uniform(24, 36, n), rng.uniform(0, 6.28, n)
+    driven = np.where(mass > 30, 0.02, 0.005) + 1e-4 * rng.standard_normal(n)  # a threshold
+    noise = rng.standard_normal(n)
+    overrides = [
+        json.dumps(['controller={ kind = "secure" }', f"m={m!r}", f"p={p!r}", "k=5.0"])
+        for m, p in zip(mass.tolist(), phase.tolist(), strict=True)
+    ]
+    ds = xr.Dataset(
+        {
+            "rms_e1": (("run", "follower"), np.stack([driven, noise], -1)),
+            "status": ("run", np.array(["ok"] * (n - 1) + ["failed"])),
+            "cell": ("run", np.zeros(n, np.int64)),
+            "overrides": ("run", np.array(overrides)),
+        },
+        coords={"run": np.arange(n), "follower": [1, 2]},
+    )
+    return ds, {"metrics": ["rms_e1"], "cell_labels": ["all"]}, mass
+
+
+def test_drivers_find_the_input_behind_a_threshold():
+    from phalanx.sweep.summary import drivers, strongest_drivers
+
+    ds, attrs, mass = _synthetic_store()
+    table = drivers(ds, attrs)
+    assert set(table.input) == {"m", "p"}  # the constant k and the table value are not inputs
+    assert (table.n == 39).all()  # the failed run is left out
+    row = table[(table.follower == 1) & (table.input == "m")].iloc[0]
+    ok = ds.status.values == "ok"
+    assert row.spearman == pytest.approx(stats.spearmanr(mass[ok], ds.rms_e1.values[ok, 0])[0])
+    assert row.spearman > 0.7  # a step is monotone, not linear: rho < 1 from the noise within
+    top = strongest_drivers(table)
+    assert (top.iloc[0].follower, top.iloc[0].input) == (1, "m")
+    assert not ((top.follower == 2) & (top.input == "p")).any()  # noise is not a driver
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.lists(st.tuples(st.integers(-5, 5), st.floats(-1e3, 1e3)), min_size=3, max_size=30))
+def test_spearman_equals_scipy(pairs):
+    from phalanx.sweep.summary import spearman
+
+    x, y = (np.array(v, float) for v in zip(*pairs, strict=True))
+    want = stats.spearmanr(x, y)[0] if np.ptp(x) > 0 and np.ptp(y) > 0 else math.nan
+    got = spearman(x, y)
+    assert (math.isnan(got) and math.isnan(want)) or got == pytest.approx(want, abs=1e-9)

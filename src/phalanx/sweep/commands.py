@@ -149,8 +149,9 @@ def summary(
     ] = None,
 ) -> None:
     """Means with 95 % confidence intervals (Student t) of every stored metric per grid cell,
-    failure rates, and histograms of rms_e1 / rms_e2 per grid cell."""
-    from .summary import histograms, summarize
+    failure rates, histograms of rms_e1 / rms_e2 per grid cell, and the random inputs that
+    drive the metrics most (Spearman rank correlation; all of them in FIGURES/drivers.csv)."""
+    from .summary import drivers, histograms, strongest_drivers, summarize
 
     attrs, runs = _open_store(store_path)
     df = summarize(runs, attrs, per_follower=per_follower)
@@ -178,7 +179,26 @@ def summary(
             console.print(f"  run {int(run)}: {msg}", highlight=False, markup=False)
     if csv is not None:
         df.to_csv(csv, index=False)
-    written = histograms(runs, attrs, figures or store_path / "summary")
+    folder = figures or store_path / "summary"
+    written = histograms(runs, attrs, folder)
+    influence = drivers(runs, attrs)
+    if not influence.empty:
+        strong = strongest_drivers(influence)
+        table = Table(
+            title="strongest drivers per grid cell: Spearman rank correlation of a random input "
+            "with a metric (|rho| > 3/sqrt(n-1), i.e. beyond chance)",
+            title_justify="left",
+        )
+        for c in ("grid", "metric", "follower", "input", "rho", "n"):
+            table.add_column(c, justify="right" if c in ("rho", "n") else "left")
+        for r in strong.itertuples():
+            table.add_row(
+                r.grid, r.metric, str(r.follower), r.input, f"{r.spearman:+.2f}", str(r.n)
+            )
+        console.print(table if len(strong) else "no random input moves a metric beyond chance")
+        folder.mkdir(parents=True, exist_ok=True)
+        influence.to_csv(folder / "drivers.csv", index=False)
+        written.append(folder / "drivers.csv")
     console.print("wrote: " + ", ".join(str(p) for p in written), highlight=False)
 
 

@@ -59,7 +59,7 @@ def trace_times(t_final: float, rate: float) -> np.ndarray:
 
 def run_chunk(job: ChunkJob) -> ChunkResult:
     _ensure_worker_setup()
-    from ..metrics import formation_table
+    from ..metrics import run_metrics
     from ..results import to_dataset
     from ..scenario import ScenarioError, build
     from ..sim.batch import simulate_batch, structure_key
@@ -106,7 +106,7 @@ def run_chunk(job: ChunkJob) -> ChunkResult:
             for k, traj in zip(part, trajs, strict=True):
                 b = builts[k]
                 ds = to_dataset(b, traj)
-                table = formation_table(ds, t_start=job.metrics_t_start)
+                table = run_metrics(ds, job.metrics, t_start=job.metrics_t_start)
                 order = [list(table.robot.values).index(r) for r in job.follower_ids]
                 for m in job.metrics:
                     metrics[m][k] = np.asarray(table[m].values)[order]

@@ -27,7 +27,7 @@ class Replay:
 
 
 def replay(path: Path, run: int) -> Replay:
-    from ..metrics import formation_table
+    from ..metrics import run_metrics
     from ..results import to_dataset
     from ..scenario import build, scenario_to_toml
     from ..sim.batch import simulate_batch
@@ -50,7 +50,7 @@ def replay(path: Path, run: int) -> Replay:
         width=int(attrs["batch_width"]),
     )[0]  # fmt: skip
     ds = to_dataset(b, traj)
-    table = formation_table(ds, t_start=float(attrs["metrics_t_start"]))
+    table = run_metrics(ds, tuple(attrs["metrics"]), t_start=float(attrs["metrics_t_start"]))
     followers = [int(f) for f in runs.follower.values]
     mismatches = []
     for m in attrs["metrics"]:

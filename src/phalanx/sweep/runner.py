@@ -37,11 +37,12 @@ class SweepReport:
 
 
 def _metric_names(plan: SweepPlan) -> tuple[tuple[int, ...], tuple[str, ...]]:
-    """Follower ids and formation_table columns, from a 2-sample dummy result of the base."""
+    """Follower ids and the metrics to keep (checked against metrics.RUN_METRICS); the trace
+    variables are checked against a 2-sample dummy result of the base."""
     import jax
     import jax.numpy as jnp
 
-    from ..metrics import formation_table
+    from ..metrics import FORMATION_COLUMNS, RUN_METRICS
     from ..results import to_dataset
     from ..scenario import build
     from ..sim.simulate import Trajectory
@@ -50,14 +51,12 @@ def _metric_names(plan: SweepPlan) -> tuple[tuple[int, ...], tuple[str, ...]]:
     shapes = jax.eval_shape(built.loop.record, jnp.asarray(0.0), built.y0)
     record = jax.tree.map(lambda s: np.zeros((2, *s.shape), s.dtype), shapes)
     traj = Trajectory(np.array([0.0, built.t_final]), record, None, 0, 0)
-    table = formation_table(to_dataset(built, traj), t_start=plan.spec.metrics_t_start)
-    names = tuple(table.data_vars)
-    wanted = tuple(plan.spec.metrics) if plan.spec.metrics is not None else names
-    unknown = [m for m in wanted if m not in names]
+    wanted = tuple(plan.spec.metrics) if plan.spec.metrics is not None else FORMATION_COLUMNS
+    unknown = [m for m in wanted if m not in RUN_METRICS]
     if unknown:
         raise SweepRefused(
             f"{plan.source}: metrics: unknown metric(s) {', '.join(unknown)}; "
-            f"available: {', '.join(names)}"
+            f"available: {', '.join(RUN_METRICS)}"
         )
     ds_vars = set(to_dataset(built, traj).data_vars)
     if plan.spec.traces is not None:

@@ -92,7 +92,7 @@ class SweepSpec(Strict):
     samples: Annotated[int, Field(ge=1)] = 1
     seed: Annotated[int, Field(ge=0)] = 0
     paired: bool = False
-    metrics: list[str] | None = None  # default: every column of metrics.formation_table
+    metrics: list[str] | None = None  # default: metrics.FORMATION_COLUMNS; any of RUN_METRICS
     metrics_t_start: Annotated[Finite, Field(ge=0)] = 10.0
     traces: Traces | None = None
     full_series: list[Annotated[int, Field(ge=0)]] = []  # noqa: RUF012 (run indices that keep result.nc)

@@ -8,6 +8,7 @@ Student's t: mean ± t(0.975, n − 1) · s / √n, with s the sample standard d
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
@@ -126,3 +127,96 @@ def histograms(ds: xr.Dataset, attrs: dict, out: Path, metrics=("rms_e1", "rms_e
         plt.close(fig)
         written.append(path)
     return written
+
+
+def _numeric_inputs(overrides: np.ndarray) -> pd.DataFrame:
+    """One column per `--set` key whose value is a number, one row per run (NaN elsewhere)."""
+    rows = []
+    for text in overrides:
+        row = {}
+        for item in json.loads(str(text)):
+            key, _, value = item.partition("=")
+            try:
+                row[key] = float(value)
+            except ValueError:
+                continue  # tables, strings, arrays: not a scalar input
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _ranks(x: np.ndarray) -> np.ndarray:
+    return pd.Series(x).rank(method="average").to_numpy()
+
+
+def spearman(x: np.ndarray, y: np.ndarray) -> float:
+    """Spearman's rank correlation (Pearson's of the average ranks; NaN if either is constant)."""
+    return _pearson(_ranks(x), _ranks(y))
+
+
+def _pearson(a: np.ndarray, b: np.ndarray) -> float:
+    a, b = a - a.mean(), b - b.mean()
+    den = math.sqrt(float(a @ a) * float(b @ b))
+    return float(a @ b) / den if den > 0 else math.nan
+
+
+def drivers(ds: xr.Dataset, attrs: dict) -> pd.DataFrame:
+    """Which random inputs move which metric: per grid cell, Spearman's rank correlation between
+    every numeric input that varies within the cell (the drawn `--set` values of each run) and
+    every metric, per follower and for the fleet mean, over the cell's ok runs.
+
+    A rank correlation sees any monotone effect, threshold-like ones included; with n runs,
+    |rho| above about 3 / sqrt(n - 1) is unlikely (p < 0.003) when the input has no effect.
+    """
+    labels = attrs.get("cell_labels") or ["all"]
+    inputs = _numeric_inputs(ds.overrides.values)
+    ok = ds.status.values == "ok"
+    rows = []
+    for cell, label in enumerate(labels):
+        sel = (ds.cell.values == cell) & ok
+        x_cell = inputs[sel]
+        x_ranks: dict[str, np.ndarray] = {}
+        for m in attrs["metrics"]:
+            vals = ds[m].values[sel]  # (runs, followers)
+            groups = [(int(f), vals[:, j]) for j, f in enumerate(ds.follower.values)]
+            if vals.size:
+                groups.append(("mean", np.nanmean(vals, axis=1)))
+            for who, y in groups:
+                y_ok = np.isfinite(y)
+                y_ranks = _ranks(y) if y_ok.all() else None
+                for key in x_cell.columns:
+                    x = x_cell[key].to_numpy()
+                    use = np.isfinite(x) & y_ok
+                    if use.sum() < 3:
+                        continue
+                    if use.all():  # the usual case: ranks of each input computed once
+                        if key not in x_ranks:
+                            x_ranks[key] = _ranks(x)
+                        rho = _pearson(x_ranks[key], y_ranks)
+                    else:
+                        rho = spearman(x[use], y[use])
+                    if math.isnan(rho):
+                        continue
+                    rows.append(
+                        {
+                            "cell": cell, "grid": label, "metric": m, "follower": who,
+                            "input": key, "spearman": rho, "n": int(use.sum()),
+                        }
+                    )  # fmt: skip
+    return pd.DataFrame(
+        rows, columns=["cell", "grid", "metric", "follower", "input", "spearman", "n"]
+    )
+
+
+def strongest_drivers(table: pd.DataFrame, per_cell: int = 5) -> pd.DataFrame:
+    """The `per_cell` rows of `drivers` with the largest |rho| in each cell, among those above
+    the 3 / sqrt(n - 1) noise level."""
+    if table.empty:
+        return table
+    strong = table[table.spearman.abs() > 3.0 / np.sqrt(np.maximum(table.n - 1, 1))]
+    order = strong.assign(size=strong.spearman.abs()).sort_values(["cell", "size"])
+    return (
+        order.groupby("cell", sort=True)
+        .tail(per_cell)
+        .sort_values(["cell", "size"], ascending=[True, False])
+        .drop(columns="size")
+    )
