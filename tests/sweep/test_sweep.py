@@ -265,6 +265,28 @@ def test_bundled_monte_carlo_compares_controllers_on_paired_draws():
         assert scn.controller.kind == kind
 
 
+def test_bundled_chattering_sweep_reuses_the_monte_carlo_draws():
+    """sweeps/chattering.toml: run k of its eps = 0.5 cell is run k of paper-mc (same draws, so
+    docs/findings.md can compare the two stores run by run), and its metrics are valid."""
+    from pathlib import Path
+
+    from phalanx.metrics import RUN_METRICS
+    from phalanx.scenario import load_scenario
+
+    sweeps = Path(__file__).parents[2] / "sweeps"
+    plan, mc = load_sweep(sweeps / "chattering.toml"), load_sweep(sweeps / "paper-mc.toml")
+    assert plan.n_runs == 200
+    assert [plan.cell_label(c) for c in range(2)] == ["controller.eps=0.5", "controller.eps=2.0"]
+    for k in (0, 17, 99):
+        assert plan.overrides(k)[1:] == mc.overrides(k)[1:] == plan.overrides(100 + k)[1:]
+    assert set(plan.spec.metrics) <= set(RUN_METRICS)
+    assert load_scenario(plan.spec.base, plan.overrides(100)).controller.eps == 2.0
+    damping = load_sweep(sweeps / "damping-f4.toml")  # the intervention of the same section
+    assert damping.n_runs == 5 and set(damping.spec.metrics) <= set(RUN_METRICS)
+    scn = load_scenario(damping.spec.base, damping.overrides(4))
+    assert [r.params.d1 for r in scn.robots if r.id == 4] == [6.0]
+
+
 def test_sweep_keeps_comparison_metrics(tmp_path):
     """Chattering and attack-estimate metrics can be kept per run, and replay checks them."""
     from phalanx.metrics import comparison_table
