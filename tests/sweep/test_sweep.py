@@ -167,11 +167,15 @@ def test_t_quantile():
 
 
 # ------------------------------------------------------------------ CLI
-@pytest.fixture(scope="module")
-def cli():
+def _app() -> typer.Typer:
     app = typer.Typer()
     register(app)
-    runner = CliRunner()
+    return app
+
+
+@pytest.fixture(scope="module")
+def cli():
+    app, runner = _app(), CliRunner()
     return lambda *args: runner.invoke(app, list(args), env={"COLUMNS": "160"})
 
 
@@ -193,6 +197,11 @@ def test_cli_summary_and_replay(cli, inline_store, tmp_path):
     drivers = pd.read_csv(tmp_path / "fig" / "drivers.csv")  # 3 ok runs: nothing beyond chance
     assert {"input", "spearman", "n"} <= set(drivers.columns) and (drivers.n == 3).all()
     assert "no random input moves a metric beyond chance" in res.stdout
+    narrow = CliRunner().invoke(  # a narrow terminal wraps the labels, never cuts them
+        _app(), ["summary", str(inline_store), "--figures", str(tmp_path / "fig")],
+        env={"COLUMNS": "60"},
+    )  # fmt: skip
+    assert narrow.exit_code == 0 and "…" not in narrow.stdout, narrow.stdout
     res = cli("replay", str(inline_store), "2", "--out", str(tmp_path / "r2"))
     assert res.exit_code == 0, res.output
     assert "bit for bit" in res.stdout

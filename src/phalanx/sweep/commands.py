@@ -163,7 +163,8 @@ def summary(
     table = Table(title=title, title_justify="left")
     cols = ["grid", "follower", "metric", "n", "failed", "mean", "95 % CI"]
     for c in cols:
-        table.add_column(c, justify="left" if c in ("grid", "metric") else "right")
+        # on a narrow terminal labels and numbers wrap (fold), never lose characters
+        table.add_column(c, justify="left" if c in ("grid", "metric") else "right", overflow="fold")
     for r in df.itertuples():
         table.add_row(
             r.grid, str(r.follower), r.metric, str(r.n),
@@ -190,7 +191,7 @@ def summary(
             title_justify="left",
         )
         for c in ("grid", "metric", "follower", "input", "rho", "n"):
-            table.add_column(c, justify="right" if c in ("rho", "n") else "left")
+            table.add_column(c, justify="right" if c in ("rho", "n") else "left", overflow="fold")
         for r in strong.itertuples():
             table.add_row(
                 r.grid, r.metric, str(r.follower), r.input, f"{r.spearman:+.2f}", str(r.n)
