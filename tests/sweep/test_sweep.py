@@ -242,6 +242,19 @@ def test_sweep_file_errors_have_key_paths(tmp_path):
         load_sweep(bad)
 
 
+def test_a_random_key_that_is_also_a_grid_axis_is_refused(tmp_path):
+    bad = tmp_path / "overlap.toml"
+    bad.write_text(
+        'base = "paper-sine"\n[grid]\n"robots[4].params.d1" = [4.0, 6.0]\n'
+        '[random]\n"robots[*].params.d1" = { dist = "relative", p = 0.2 }\n'
+    )
+    with pytest.raises(
+        SweepError,
+        match=r"random\.robots\[\*\]\.params\.d1: robots\[4\]\.params\.d1 is also a grid axis",
+    ):
+        load_sweep(bad)
+
+
 def test_draws_depend_on_seed_and_run_only(tmp_path):
     plan_a = load_sweep(write_sweep(tmp_path, 2, name="a.toml"))
     plan_b = load_sweep(write_sweep(tmp_path, 5, name="b.toml"))

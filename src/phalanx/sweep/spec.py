@@ -297,6 +297,11 @@ def plan_from_text(text: str, source: str, folder: Path) -> SweepPlan:
                     f"{source}: random.{key}: {k} has no numeric value in the base scenario "
                     "(needed by dist = 'relative')"
                 )
+            if k in grid_keys:  # the draw is applied after the grid value and would replace it
+                problems.append(
+                    f"{source}: random.{key}: {k} is also a grid axis; a random draw would "
+                    "silently replace every grid value (list the other keys explicitly)"
+                )
             random_keys.append(RandomKey(k, dist, base))
     cells = tuple(itertools.product(*(spec.grid[k] for k in grid_keys)))
     plan = SweepPlan(
