@@ -304,9 +304,11 @@ def test_bundled_chattering_sweep_reuses_the_monte_carlo_draws():
     assert set(plan.spec.metrics) <= set(RUN_METRICS)
     assert load_scenario(plan.spec.base, plan.overrides(100)).controller.eps == 2.0
     damping = load_sweep(sweeps / "damping-f4.toml")  # the intervention of the same section
-    assert damping.n_runs == 5 and set(damping.spec.metrics) <= set(RUN_METRICS)
-    scn = load_scenario(damping.spec.base, damping.overrides(4))
-    assert [r.params.d1 for r in scn.robots if r.id == 4] == [6.0]
+    assert damping.n_runs == 150 and set(damping.spec.metrics) <= set(RUN_METRICS)
+    for cell, d1 in enumerate((4.0, 5.0, 6.0)):  # only robot 4's d1 differs between cells
+        scn = load_scenario(damping.spec.base, damping.overrides(cell * 50 + 7))
+        assert [r.params.d1 for r in scn.robots if r.id == 4] == [d1]
+        assert damping.overrides(cell * 50 + 7)[1:] == damping.overrides(7)[1:]
 
 
 def test_sweep_keeps_comparison_metrics(tmp_path):
