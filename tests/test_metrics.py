@@ -141,7 +141,11 @@ def test_empty_window_gives_nan():
 def test_run_metrics_draws_from_both_tables():
     ds = _result()
     assert tuple(mt.formation_table(ds, 2.0).data_vars) == mt.FORMATION_COLUMNS
-    assert set(mt.RUN_METRICS) == set(mt.FORMATION_COLUMNS) | set(mt.COMPARISON_COLUMNS)
+    same = {"peak_e1": "max_e1", "peak_e2": "max_e2"}  # one quantity, one name in a sweep
+    assert set(mt.RUN_METRICS) == set(mt.FORMATION_COLUMNS) | set(mt.COMPARISON_COLUMNS) - set(same)
+    comparison, formation = mt.comparison_table(ds, 2.0), mt.formation_table(ds, 2.0)
+    for alias, name in same.items():
+        np.testing.assert_array_equal(comparison[alias].values, formation[name].values)
     names = ("max_e1", "hf_tau", "a_hat_v_max", "rms_e2")
     got = mt.run_metrics(ds, names, t_start=2.0)
     assert tuple(got.data_vars) == names  # in the order asked for
@@ -149,3 +153,10 @@ def test_run_metrics_draws_from_both_tables():
     for n in names:
         want = formation[n] if n in formation else comparison[n]
         np.testing.assert_array_equal(got[n].values, want.values)
+
+
+def test_high_frequency_fraction_needs_a_window_longer_than_one_over_the_cutoff():
+    slow = tau_da(np.sin(2 * np.pi * 0.2 * T), np.zeros_like(T))
+    assert float(mt.high_frequency_fraction(slow, 1.0, t_start=0.0).item()) < 0.05
+    short = mt.high_frequency_fraction(slow, 1.0, t_start=19.5)  # 0.5 s: bins 2 Hz apart
+    assert np.isnan(float(short.item()))

@@ -161,12 +161,16 @@ def high_frequency_fraction(
 ) -> xr.DataArray:
     """Fraction of the signal's power (mean removed, summed over `dim`) at frequencies above
     `cutoff` [Hz]: sum_{f > cutoff} |X(f)|^2 / sum_{f > 0} |X(f)|^2, X the discrete Fourier
-    transform over the window. 0 for a signal slower than the cutoff, -> 1 for chattering."""
+    transform over the window. 0 for a signal slower than the cutoff, -> 1 for chattering.
+    NaN for a window shorter than 1/cutoff, whose lowest frequency is already above the cutoff
+    (the fraction would be 1 whatever the signal)."""
     w = window(da, t_start, t_end)
     rest = [d for d in w.dims if d not in ("time", dim)]
     if w.sizes["time"] < 4:
         return _empty(w, rest)
     freqs, power = _spectrum(w, rest, dim)
+    if not ((freqs > 0) & (freqs <= cutoff)).any():
+        return _empty(w, rest)
     total = power[..., freqs > 0].sum(-1)
     high = power[..., freqs > cutoff].sum(-1)
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -283,12 +287,19 @@ def comparison_table(
 
 FORMATION_COLUMNS = ("rms_e1", "max_e1", "rms_e2", "max_e2", "peak_tau")
 # Every per-follower metric a sweep can keep: formation_table's, then comparison_table's others.
-RUN_METRICS = (*FORMATION_COLUMNS, *(k for k in COMPARISON_COLUMNS if k not in FORMATION_COLUMNS))
+# (peak_e1 and peak_e2 are max_e1 and max_e2 under a second name: left out.)
+RUN_METRICS = (
+    *FORMATION_COLUMNS,
+    *(k for k in COMPARISON_COLUMNS if k not in (*FORMATION_COLUMNS, "peak_e1", "peak_e2")),
+)
 
 
 def run_metrics(ds: xr.Dataset, names: tuple[str, ...], t_start: float = 10.0) -> xr.Dataset:
-    """The per-follower metrics `names` (any of RUN_METRICS) of one run, windowed at t_start;
-    comparison_table (spectra, settling, a_hat) is computed only if one of its columns is asked."""
+    """The per-follower metrics `names` (any of RUN_METRICS) of one run, each over the window
+    its definition gives: t >= t_start for the errors' RMS, max, IAE, ITAE and the chattering
+    metrics; the whole run for peak_tau, effort, settling times, ultimate bounds and the attack
+    estimates (comparison_table's docstring). comparison_table is computed only if one of its
+    columns is asked for."""
     table = formation_table(ds, t_start)
     extra = [n for n in names if n not in table]
     if extra:

@@ -195,8 +195,9 @@ def test_cli_summary_and_replay(cli, inline_store, tmp_path):
     assert (tmp_path / "fig" / "hist_rms_e1.png").is_file()
     assert (tmp_path / "fig" / "hist_rms_e2.png").is_file()
     drivers = pd.read_csv(tmp_path / "fig" / "drivers.csv")  # 3 ok runs: nothing beyond chance
-    assert {"input", "spearman", "n"} <= set(drivers.columns) and (drivers.n == 3).all()
-    assert "no random input moves a metric beyond chance" in res.stdout
+    assert {"input", "measure", "value", "p_value", "significant"} <= set(drivers.columns)
+    assert (drivers.n == 3).all() and not drivers.significant.any()
+    assert "no random input passes the Bonferroni threshold" in res.stdout
     narrow = CliRunner().invoke(  # a narrow terminal wraps the labels, never cuts them
         _app(), ["summary", str(inline_store), "--figures", str(tmp_path / "fig")],
         env={"COLUMNS": "60"},
@@ -318,20 +319,22 @@ def test_sweep_keeps_comparison_metrics(tmp_path):
 
     sweep = tmp_path / "m.toml"
     sweep.write_text(
-        'base = "paper-sine"\nset = ["sim.t_final=1.0"]\nsamples = 2\nmetrics_t_start = 0.5\n'
-        'metrics = ["rms_e1", "hf_tau", "tv_tau", "a_hat_v_max"]\nfull_series = [1]\n'
+        'base = "paper-sine"\nset = ["sim.t_final=2.0"]\nsamples = 2\nmetrics_t_start = 0.5\n'
+        'metrics = ["rms_e1", "hf_tau", "f_tau", "tv_tau", "a_hat_v_max"]\nfull_series = [1]\n'
         '[random]\n"robots[*].params.m_b" = { dist = "relative", p = 0.2 }\n'
     )
     run_sweep(load_sweep(sweep), tmp_path / "store", workers=0)
     ds = store.open_runs(tmp_path / "store")
     assert store.read_attrs(tmp_path / "store")["metrics"] == [
-        "rms_e1", "hf_tau", "tv_tau", "a_hat_v_max"
+        "rms_e1", "hf_tau", "f_tau", "tv_tau", "a_hat_v_max"
     ]  # fmt: skip
     full = comparison_table(load(tmp_path / "store" / "full" / "run-000001.nc"), t_start=0.5)
-    for m in ("hf_tau", "tv_tau", "a_hat_v_max"):
+    for m in ("hf_tau", "f_tau", "tv_tau", "a_hat_v_max"):
         want = full[m].sel(robot=list(ds.follower.values)).values
         np.testing.assert_array_equal(ds[m].sel(run=1).values, want)
         assert np.isfinite(want).all() and (want > 0).all()
+    assert (ds.hf_tau.values < 1).all()  # a 1.5 s window resolves frequencies below 1 Hz
+    assert (ds.f_tau.values > 1).all()  # the dominant frequency above the cutoff
     assert replay(tmp_path / "store", 0).identical
     sweep.write_text(sweep.read_text().replace('"a_hat_v_max"', '"a_hat_max"'))
     with pytest.raises(SweepRefused, match=r"unknown metric.*a_hat_max.*available: rms_e1"):
@@ -339,40 +342,78 @@ def test_sweep_keeps_comparison_metrics(tmp_path):
 
 
 def _synthetic_store(n: int = 40):
+    """Follower 1's metric is a threshold in the mass m, follower 2's a cosine of the phase,
+    follower 3's noise; k is constant and the controller table is not a number."""
     rng = np.random.default_rng(3)
-    mass, phase = rng.uniform(24, 36, n), rng.uniform(0, 6.28, n)
-    driven = np.where(mass > 30, 0.02, 0.005) + 1e-4 * rng.standard_normal(n)  # a threshold
-    noise = rng.standard_normal(n)
+    mass, phase = rng.uniform(24, 36, n), rng.uniform(0, 2 * np.pi, n)
+    metric = np.stack(
+        [
+            np.where(mass > 30, 0.02, 0.005) + 1e-4 * rng.standard_normal(n),
+            np.cos(phase) + 0.05 * rng.standard_normal(n),  # no trend in the raw angle
+            rng.standard_normal(n),
+        ],
+        -1,
+    )
     overrides = [
-        json.dumps(['controller={ kind = "secure" }', f"m={m!r}", f"p={p!r}", "k=5.0"])
+        json.dumps(['controller={ kind = "secure" }', f"m={m!r}", f"a.phase={p!r}", "k=5.0"])
         for m, p in zip(mass.tolist(), phase.tolist(), strict=True)
     ]
     ds = xr.Dataset(
         {
-            "rms_e1": (("run", "follower"), np.stack([driven, noise], -1)),
+            "rms_e1": (("run", "follower"), metric),
             "status": ("run", np.array(["ok"] * (n - 1) + ["failed"])),
             "cell": ("run", np.zeros(n, np.int64)),
             "overrides": ("run", np.array(overrides)),
         },
-        coords={"run": np.arange(n), "follower": [1, 2]},
+        coords={"run": np.arange(n), "follower": [1, 2, 3]},
     )
-    return ds, {"metrics": ["rms_e1"], "cell_labels": ["all"]}, mass
+    return ds, {"metrics": ["rms_e1"], "cell_labels": ["all"]}, mass, phase
 
 
-def test_drivers_find_the_input_behind_a_threshold():
-    from phalanx.sweep.summary import drivers, strongest_drivers
+def test_drivers_find_threshold_and_circular_effects_and_not_noise():
+    from phalanx.sweep.summary import drivers, spearman, strongest_drivers
 
-    ds, attrs, mass = _synthetic_store()
+    ds, attrs, mass, phase = _synthetic_store()
     table = drivers(ds, attrs)
-    assert set(table.input) == {"m", "p"}  # the constant k and the table value are not inputs
-    assert (table.n == 39).all()  # the failed run is left out
-    row = table[(table.follower == 1) & (table.input == "m")].iloc[0]
+    assert set(table.input) == {"m", "a.phase"}  # the constant k and the table are not inputs
+    assert (table.n == 39).all() and len(table) == 2 * 4  # failed run out; 3 followers + mean
     ok = ds.status.values == "ok"
-    assert row.spearman == pytest.approx(stats.spearmanr(mass[ok], ds.rms_e1.values[ok, 0])[0])
-    assert row.spearman > 0.7  # a step is monotone, not linear: rho < 1 from the noise within
+    by = table.set_index(["follower", "input"])
+    m1 = by.loc[(1, "m")]
+    assert m1.measure == "spearman" and m1.significant
+    assert m1.value == pytest.approx(stats.spearmanr(mass[ok], ds.rms_e1.values[ok, 0])[0])
+    assert m1.value > 0.7  # a step is monotone, not linear: rho < 1 from the noise within
+    p2 = by.loc[(2, "a.phase")]
+    assert p2.measure == "circular" and p2.value > 0.9 and p2.significant
+    # a rank correlation with the raw angle sees much less of the same effect
+    assert abs(spearman(phase[ok], ds.rms_e1.values[ok, 1])) < p2.value - 0.2
+    assert not by.loc[3].significant.any()  # noise is no driver
+    assert by.p_value.between(0, 1).all()
     top = strongest_drivers(table)
-    assert (top.iloc[0].follower, top.iloc[0].input) == (1, "m")
-    assert not ((top.follower == 2) & (top.input == "p")).any()  # noise is not a driver
+    assert set(zip(top.follower, top.input, strict=True)) <= {
+        (1, "m"),
+        (2, "a.phase"),
+        ("mean", "m"),
+        ("mean", "a.phase"),
+    }
+    assert {(1, "m"), (2, "a.phase")} <= set(zip(top.follower, top.input, strict=True))
+
+
+@settings(max_examples=50, deadline=None)
+@given(
+    st.lists(st.floats(0, 2 * np.pi), min_size=5, max_size=30, unique=True),
+    st.floats(0, 2 * np.pi),
+    st.integers(0, 2**32 - 1),
+)
+def test_circular_linear_does_not_depend_on_the_angle_origin(angles, shift, seed):
+    from phalanx.sweep.summary import circular_linear
+
+    x = np.array(angles)
+    y = np.random.default_rng(seed).standard_normal(x.size)
+    r = circular_linear(x, y)
+    assert math.isnan(r) or 0.0 <= r <= 1.0
+    shifted = circular_linear(np.mod(x + shift, 2 * np.pi), y)
+    assert (math.isnan(r) and math.isnan(shifted)) or shifted == pytest.approx(r, abs=1e-9)
 
 
 @settings(max_examples=50, deadline=None)

@@ -183,23 +183,35 @@ def summary(
     folder = figures or store_path / "summary"
     written = histograms(runs, attrs, folder)
     influence = drivers(runs, attrs)
-    if not influence.empty:
-        strong = strongest_drivers(influence)
+    strong = strongest_drivers(influence)
+    if influence.empty:
+        console.print("drivers: no numeric input varies within a grid cell", highlight=False)
+    elif strong.empty:
+        console.print(
+            "drivers: no random input passes the Bonferroni threshold of any grid cell "
+            f"(5 % family-wise per cell; {runs.sizes['run']} runs)",
+            highlight=False,
+        )
+    else:
         table = Table(
-            title="strongest drivers per grid cell: Spearman rank correlation of a random input "
-            "with a metric (|rho| > 3/sqrt(n-1), i.e. beyond chance)",
+            title="strongest drivers per grid cell: random inputs associated with a metric "
+            "beyond chance (Spearman rho, or circular-linear R for phases; p below the "
+            "Bonferroni threshold of the cell)",
             title_justify="left",
         )
-        for c in ("grid", "metric", "follower", "input", "rho", "n"):
-            table.add_column(c, justify="right" if c in ("rho", "n") else "left", overflow="fold")
+        numbers = ("value", "p", "n")
+        for c in ("grid", "metric", "follower", "input", "measure", *numbers):
+            table.add_column(c, justify="right" if c in numbers else "left", overflow="fold")
         for r in strong.itertuples():
             table.add_row(
-                r.grid, r.metric, str(r.follower), r.input, f"{r.spearman:+.2f}", str(r.n)
-            )
-        console.print(table if len(strong) else "no random input moves a metric beyond chance")
-        folder.mkdir(parents=True, exist_ok=True)
-        influence.to_csv(folder / "drivers.csv", index=False)
-        written.append(folder / "drivers.csv")
+                r.grid, r.metric, str(r.follower), r.input, r.measure,
+                f"{r.value:+.2f}" if r.measure == "spearman" else f"{r.value:.2f}",
+                f"{r.p_value:.1e}", str(r.n),
+            )  # fmt: skip
+        console.print(table)
+    folder.mkdir(parents=True, exist_ok=True)
+    influence.to_csv(folder / "drivers.csv", index=False)  # always: never leave a stale file
+    written.append(folder / "drivers.csv")
     console.print("wrote: " + ", ".join(str(p) for p in written), highlight=False)
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -159,13 +160,49 @@ def _pearson(a: np.ndarray, b: np.ndarray) -> float:
     return float(a @ b) / den if den > 0 else math.nan
 
 
-def drivers(ds: xr.Dataset, attrs: dict) -> pd.DataFrame:
-    """Which random inputs move which metric: per grid cell, Spearman's rank correlation between
-    every numeric input that varies within the cell (the drawn `--set` values of each run) and
-    every metric, per follower and for the fleet mean, over the cell's ok runs.
+def circular_linear(angle: np.ndarray, y: np.ndarray) -> float:
+    """Mardia's circular-linear correlation R in [0, 1] between an angle and the ranks of y:
+    the multiple correlation of rank(y) on (cos, sin) of the angle, so that it does not depend
+    on where the angle's zero lies (a rank correlation with the raw angle would). NaN if y is
+    constant or the angle takes fewer than three distinct values."""
+    ry, c, s = _ranks(y), np.cos(angle), np.sin(angle)
+    r_yc, r_ys, r_cs = _pearson(ry, c), _pearson(ry, s), _pearson(c, s)
+    den = 1.0 - r_cs**2
+    if not (np.isfinite([r_yc, r_ys, r_cs]).all() and den > 1e-12):
+        return math.nan
+    r2 = (r_yc**2 + r_ys**2 - 2.0 * r_yc * r_ys * r_cs) / den
+    return math.sqrt(min(max(r2, 0.0), 1.0))
 
-    A rank correlation sees any monotone effect, threshold-like ones included; with n runs,
-    |rho| above about 3 / sqrt(n - 1) is unlikely (p < 0.003) when the input has no effect.
+
+def _p_value(measure: str, value: float, n: int) -> float:
+    """Large-sample p-value of no association: sqrt(n - 1) rho ~ N(0, 1) for Spearman, and
+    n R^2 ~ chi^2 with 2 degrees of freedom for the circular-linear R."""
+    if measure == "spearman":
+        return math.erfc(abs(value) * math.sqrt(max(n - 1, 0)) / math.sqrt(2.0))
+    return math.exp(-n * value**2 / 2.0)
+
+
+def is_angle(key: str) -> bool:
+    """Inputs treated as angles (circular): keys ending in `phase` (attack signal phases)."""
+    return key.rsplit(".", 1)[-1] == "phase"
+
+
+DRIVER_COLUMNS = [
+    "cell", "grid", "metric", "follower", "input", "measure", "value", "n", "p_value",
+    "significant",
+]  # fmt: skip
+
+
+def drivers(ds: xr.Dataset, attrs: dict, alpha: float = 0.05) -> pd.DataFrame:
+    """Which random inputs move which metric: per grid cell, the association between every
+    numeric input that varies within the cell (the drawn `--set` values of each run) and every
+    metric, per follower and for the fleet mean, over the cell's ok runs.
+
+    The measure is Spearman's rank correlation rho (signed; it sees any monotone effect), or for
+    an angle (`is_angle`) the circular-linear R of `circular_linear` (unsigned). Runs where the
+    input or the metric is NaN (e.g. a settling time never reached) are left out of that pair.
+    `significant` applies Bonferroni's correction within each cell: p < alpha / (number of pairs
+    in the cell), so that by chance alone a cell shows a false driver with probability < alpha.
     """
     labels = attrs.get("cell_labels") or ["all"]
     inputs = _numeric_inputs(ds.overrides.values)
@@ -175,11 +212,14 @@ def drivers(ds: xr.Dataset, attrs: dict) -> pd.DataFrame:
         sel = (ds.cell.values == cell) & ok
         x_cell = inputs[sel]
         x_ranks: dict[str, np.ndarray] = {}
+        cell_rows = []
         for m in attrs["metrics"]:
             vals = ds[m].values[sel]  # (runs, followers)
             groups = [(int(f), vals[:, j]) for j, f in enumerate(ds.follower.values)]
             if vals.size:
-                groups.append(("mean", np.nanmean(vals, axis=1)))
+                with np.errstate(all="ignore"), warnings.catch_warnings():
+                    warnings.simplefilter("ignore", RuntimeWarning)  # all followers NaN
+                    groups.append(("mean", np.nanmean(vals, axis=1)))
             for who, y in groups:
                 y_ok = np.isfinite(y)
                 y_ranks = _ranks(y) if y_ok.all() else None
@@ -188,35 +228,33 @@ def drivers(ds: xr.Dataset, attrs: dict) -> pd.DataFrame:
                     use = np.isfinite(x) & y_ok
                     if use.sum() < 3:
                         continue
-                    if use.all():  # the usual case: ranks of each input computed once
+                    if is_angle(key):
+                        measure, value = "circular", circular_linear(x[use], y[use])
+                    elif use.all():  # the usual case: ranks of each input computed once
                         if key not in x_ranks:
                             x_ranks[key] = _ranks(x)
-                        rho = _pearson(x_ranks[key], y_ranks)
+                        measure, value = "spearman", _pearson(x_ranks[key], y_ranks)
                     else:
-                        rho = spearman(x[use], y[use])
-                    if math.isnan(rho):
-                        continue
-                    rows.append(
+                        measure, value = "spearman", spearman(x[use], y[use])
+                    if math.isnan(value):
+                        continue  # a constant input (a grid axis) or a constant metric
+                    n = int(use.sum())
+                    cell_rows.append(
                         {
                             "cell": cell, "grid": label, "metric": m, "follower": who,
-                            "input": key, "spearman": rho, "n": int(use.sum()),
+                            "input": key, "measure": measure, "value": value, "n": n,
+                            "p_value": _p_value(measure, value, n),
                         }
                     )  # fmt: skip
-    return pd.DataFrame(
-        rows, columns=["cell", "grid", "metric", "follower", "input", "spearman", "n"]
-    )
+        for r in cell_rows:
+            r["significant"] = r["p_value"] < alpha / len(cell_rows)
+        rows += cell_rows
+    return pd.DataFrame(rows, columns=DRIVER_COLUMNS)
 
 
 def strongest_drivers(table: pd.DataFrame, per_cell: int = 5) -> pd.DataFrame:
-    """The `per_cell` rows of `drivers` with the largest |rho| in each cell, among those above
-    the 3 / sqrt(n - 1) noise level."""
+    """The `per_cell` significant rows of `drivers` with the smallest p-values in each cell."""
     if table.empty:
         return table
-    strong = table[table.spearman.abs() > 3.0 / np.sqrt(np.maximum(table.n - 1, 1))]
-    order = strong.assign(size=strong.spearman.abs()).sort_values(["cell", "size"])
-    return (
-        order.groupby("cell", sort=True)
-        .tail(per_cell)
-        .sort_values(["cell", "size"], ascending=[True, False])
-        .drop(columns="size")
-    )
+    strong = table[table.significant].sort_values(["cell", "p_value"], kind="stable")
+    return strong.groupby("cell", sort=True).head(per_cell)
