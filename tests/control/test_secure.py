@@ -19,7 +19,7 @@ import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 import phalanx._jax  # noqa: F401  (float64 for JAX)
@@ -139,6 +139,9 @@ def test_virtual_control_cancellation_identities(m, received, a_hat, gk, theta_r
     )
     alpha1, alpha2 = (float(a) for a in vc.alpha)
     zeta1, zeta2, _, e1, e2 = paper_zeta(gains_dict(ctrl.gains), m, received, a_hat)
+    # At e2 = +-pi the wrap to (-pi, pi] may round to either end (1 ulp decides), and zeta2 is
+    # linear in e2: the two implementations then differ by 2 pi k2, both correct.
+    assume(abs(e2) < math.pi - 1e-9)
     l, phi, d = m["l"], m["phi"], m["d"]
     # |alpha| <= (|zeta1| + l |zeta2|)/d <~ (20 + 5 * 25)/0.1 ~ 1.5e3, so the cancellations below
     # lose ~1e-13 absolutely; 1e-9 is tiny against the O(0.1..10) effect of any wrong term.
@@ -319,3 +322,14 @@ def test_initial_state():
     np.testing.assert_array_equal(np.asarray(s0.W), np.zeros((2, N_H)))
     # alpha_f(0) = alpha(0), computed with theta_r = theta (e3 = 0) and a_hat = 0
     np.testing.assert_allclose(np.asarray(s0.alpha_f), _alpha(ctrl), rtol=1e-14)
+
+
+def test_virtual_control_at_the_wrap_boundary():
+    """The example hypothesis found: psi - psi_d one ulp inside -pi. Either end of (-pi, pi] is
+    the same angle; the controller's e2 is one of them."""
+    m = dict(BASE, l=1.0, phi=0.0, theta=math.nextafter(math.pi, 0.0), psi_d=0.0)
+    ctrl = make_controller()
+    vc = virtual_control(ctrl, jnp.asarray(0.0), jnp.zeros(2), make_measurement(**m),
+                         jnp.asarray((0.0, 0.0, 0.0)))  # fmt: skip
+    assert abs(float(vc.e2)) == pytest.approx(math.pi, abs=1e-12)
+    assert -math.pi < float(vc.e2) <= math.pi
