@@ -83,3 +83,15 @@ def test_compare_rejects_unknown_kind(tmp_path):
                                  "--out", str(tmp_path)])  # fmt: skip
     assert r.exit_code == 2
     assert "'pid'" in r.stderr and "sliding-mode" in r.stderr
+
+
+def test_findings_say_undetermined_when_no_window_resolves_chattering(compared):
+    from phalanx.compare import findings
+
+    out, _ = compared
+    frame = pd.read_csv(out / "metrics.csv", dtype={"robot": str})
+    results = {k: load(out / k / "result.nc") for k in ("secure", "dsc-rbfn")}
+    assert "undetermined" not in findings(results, frame, 10.0)
+    frame["hf_tau"] = float("nan")  # what a window shorter than 1 s gives
+    text = findings(results, frame, 29.5)
+    assert "undetermined" in text and "No follower chatters" not in text

@@ -160,3 +160,5 @@ def test_high_frequency_fraction_needs_a_window_longer_than_one_over_the_cutoff(
     assert float(mt.high_frequency_fraction(slow, 1.0, t_start=0.0).item()) < 0.05
     short = mt.high_frequency_fraction(slow, 1.0, t_start=19.5)  # 0.5 s: bins 2 Hz apart
     assert np.isnan(float(short.item()))
+    coarse = slow.isel(time=slice(None, None, 50))  # 2 Hz samples: nothing above 1 Hz to see
+    assert np.isnan(float(mt.high_frequency_fraction(coarse, 1.0).item()))

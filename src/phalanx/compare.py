@@ -155,6 +155,11 @@ def findings(results: Mapping[str, xr.Dataset], frame: pd.DataFrame, t_start: fl
                 + calm_txt
                 + "."
             )
+        elif s.hf_tau.isna().all():
+            parts.append(
+                "Whether a follower chatters is undetermined: the window after "
+                f"t = {t_start:g} s is too short to resolve frequencies below 1 Hz."
+            )
         else:
             parts.append(
                 f"No follower chatters (HF torque power <= {100 * CHATTER_THRESHOLD:.0f} %, "

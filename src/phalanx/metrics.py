@@ -162,14 +162,15 @@ def high_frequency_fraction(
     """Fraction of the signal's power (mean removed, summed over `dim`) at frequencies above
     `cutoff` [Hz]: sum_{f > cutoff} |X(f)|^2 / sum_{f > 0} |X(f)|^2, X the discrete Fourier
     transform over the window. 0 for a signal slower than the cutoff, -> 1 for chattering.
-    NaN for a window shorter than 1/cutoff, whose lowest frequency is already above the cutoff
-    (the fraction would be 1 whatever the signal)."""
+    NaN when the window cannot tell: shorter than 1/cutoff (its lowest frequency is already
+    above the cutoff, the fraction would be 1 whatever the signal) or sampled at no more than
+    twice the cutoff (no frequency above it, the fraction would be 0)."""
     w = window(da, t_start, t_end)
     rest = [d for d in w.dims if d not in ("time", dim)]
     if w.sizes["time"] < 4:
         return _empty(w, rest)
     freqs, power = _spectrum(w, rest, dim)
-    if not ((freqs > 0) & (freqs <= cutoff)).any():
+    if not ((freqs > 0) & (freqs <= cutoff)).any() or not (freqs > cutoff).any():
         return _empty(w, rest)
     total = power[..., freqs > 0].sum(-1)
     high = power[..., freqs > cutoff].sum(-1)

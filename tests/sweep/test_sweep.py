@@ -251,9 +251,22 @@ def test_a_random_key_that_is_also_a_grid_axis_is_refused(tmp_path):
     )
     with pytest.raises(
         SweepError,
-        match=r"random\.robots\[\*\]\.params\.d1: robots\[4\]\.params\.d1 is also a grid axis",
+        match=r"random\.robots\[\*\]\.params\.d1: robots\[4\]\.params\.d1 overlaps the grid axis",
     ):
         load_sweep(bad)
+    table = '"robots[4].params" = [{ d1 = 4.0, m_b = 30.0 }, { d1 = 6.0, m_b = 30.0 }]'
+    bad.write_text(  # a table the grid spells out, with d1 in it
+        f'base = "paper-sine"\n[grid]\n{table}\n'
+        '[random]\n"robots[*].params.d1" = { dist = "relative", p = 0.2 }\n'
+    )
+    with pytest.raises(SweepError, match=r"overlaps the grid axis robots\[4\]\.params"):
+        load_sweep(bad)
+    fine = tmp_path / "fine.toml"  # the grid's tables leave k1 out: a draw of it replaces nothing
+    fine.write_text(
+        'base = "paper-sine"\n[grid]\ncontroller = [{ kind = "secure" }]\n'
+        '[random]\n"controller.k1" = { dist = "uniform", low = 4.0, high = 6.0 }\n'
+    )
+    assert load_sweep(fine).n_runs == 1
 
 
 def test_draws_depend_on_seed_and_run_only(tmp_path):
@@ -397,6 +410,54 @@ def test_drivers_find_threshold_and_circular_effects_and_not_noise():
         ("mean", "a.phase"),
     }
     assert {(1, "m"), (2, "a.phase")} <= set(zip(top.follower, top.input, strict=True))
+
+
+def test_driver_p_values_and_the_bonferroni_threshold_per_cell():
+    from phalanx.sweep.summary import _p_value, circular_linear, drivers
+
+    for rho, n in ((0.3, 40), (-0.45, 12), (0.05, 250)):
+        assert _p_value("spearman", rho, n) == pytest.approx(
+            2 * stats.norm.sf(abs(rho) * math.sqrt(n - 1)), rel=1e-9
+        )
+    for r, n in ((0.3, 40), (0.6, 12)):
+        assert _p_value("circular", r, n) == pytest.approx(stats.chi2.sf(n * r**2, 2), rel=1e-9)
+    # R is the multiple correlation of rank(y) on (cos, sin): least squares says the same
+    rng = np.random.default_rng(5)
+    x, y = rng.uniform(0, 2 * np.pi, 60), rng.standard_normal(60)
+    y = y + np.sin(x + 1.0)
+    ry = stats.rankdata(y)
+    design = np.column_stack([np.ones_like(x), np.cos(x), np.sin(x)])
+    fit = design @ np.linalg.lstsq(design, ry, rcond=None)[0]
+    r2 = 1 - np.sum((ry - fit) ** 2) / np.sum((ry - ry.mean()) ** 2)
+    assert circular_linear(x, y) == pytest.approx(math.sqrt(r2), rel=1e-9)
+    assert circular_linear(x, np.exp(3 * y)) == pytest.approx(circular_linear(x, y), rel=1e-12)
+    # two cells: the same moderate effect is significant in the small cell, where the threshold
+    # is 0.05 / 2 pairs, and not in the large one, where it is 0.05 / 402 (200 noise inputs)
+    n = 40
+    mass = np.linspace(24.0, 36.0, n)
+    effect = 0.4 * stats.rankdata(mass) / n + rng.uniform(0, 1, n)
+    runs = []
+    for cell, extra in ((0, 0), (1, 200)):
+        for k in range(n):
+            ovr = [f"m={float(mass[k])!r}"]
+            ovr += [f"z{j}={float(rng.standard_normal())!r}" for j in range(extra)]
+            runs.append((cell, effect[k], json.dumps(ovr)))
+    ds = xr.Dataset(
+        {
+            "rms_e1": (("run", "follower"), np.array([[r[1]] for r in runs])),
+            "status": ("run", np.array(["ok"] * len(runs))),
+            "cell": ("run", np.array([r[0] for r in runs])),
+            "overrides": ("run", np.array([r[2] for r in runs])),
+        },
+        coords={"run": np.arange(len(runs)), "follower": [1]},
+    )
+    table = drivers(ds, {"metrics": ["rms_e1"], "cell_labels": ["small", "large"]})
+    row = table[(table.input == "m") & (table.follower == 1)].set_index("cell")
+    p = row.loc[0, "p_value"]
+    assert row.loc[1, "p_value"] == p  # the same data in both cells
+    # pairs per cell: inputs x (follower 1, mean) = 1 x 2 and 201 x 2
+    assert 0.05 / 402 < p < 0.05 / 2  # between the two cells' thresholds
+    assert row.loc[0, "significant"] and not row.loc[1, "significant"]
 
 
 @settings(max_examples=50, deadline=None)

@@ -236,6 +236,29 @@ def _base_value(key: str, dump: dict) -> float | None:
     return v if isinstance(v, int | float) and not isinstance(v, bool) else None
 
 
+def _overlaps(grid_key: str, grid_values: list, random_key: str) -> bool:
+    """Whether a draw of `random_key` would replace what the grid axis sets: the same key, or a
+    key inside a table that some grid value spells out (a table value that leaves the key out,
+    such as `controller = [{ kind = "secure" }]` under a draw of controller.k1, is fine)."""
+    if random_key == grid_key:
+        return True
+    if not random_key.startswith(grid_key + "."):
+        return random_key.startswith(grid_key + "[")  # an element of a list the grid sets
+    rest = random_key[len(grid_key) + 1 :]
+    for value in grid_values:
+        node = value
+        for part in rest.split("."):
+            name = part.split("[", 1)[0]
+            if not isinstance(node, dict) or name not in node:
+                break
+            node = node[name]
+            if "[" in part:  # an element of a list the grid value sets
+                return True
+        else:
+            return True
+    return False
+
+
 def load_sweep(path: str | Path) -> SweepPlan:
     """Read, validate and expand a sweep file; raises SweepError listing every problem."""
     path = Path(path)
@@ -297,10 +320,11 @@ def plan_from_text(text: str, source: str, folder: Path) -> SweepPlan:
                     f"{source}: random.{key}: {k} has no numeric value in the base scenario "
                     "(needed by dist = 'relative')"
                 )
-            if k in grid_keys:  # the draw is applied after the grid value and would replace it
+            clash = [g for g in grid_keys if _overlaps(g, spec.grid[g], k)]
+            if clash:  # the draw is applied after the grid value and would replace it
                 problems.append(
-                    f"{source}: random.{key}: {k} is also a grid axis; a random draw would "
-                    "silently replace every grid value (list the other keys explicitly)"
+                    f"{source}: random.{key}: {k} overlaps the grid axis {clash[0]}; a random "
+                    "draw would silently replace the grid values (list the other keys explicitly)"
                 )
             random_keys.append(RandomKey(k, dist, base))
     cells = tuple(itertools.product(*(spec.grid[k] for k in grid_keys)))
