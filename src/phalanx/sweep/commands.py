@@ -150,7 +150,8 @@ def summary(
 ) -> None:
     """Means with 95 % confidence intervals (Student t) of every stored metric per grid cell,
     failure rates, histograms of rms_e1 / rms_e2 per grid cell, and the random inputs that
-    drive the metrics most (Spearman rank correlation; all of them in FIGURES/drivers.csv)."""
+    drive the metrics (Spearman rho, circular-linear R for phases; significant ones per cell
+    after Bonferroni printed, every pair in FIGURES/drivers.csv)."""
     from .summary import drivers, histograms, strongest_drivers, summarize
 
     attrs, runs = _open_store(store_path)

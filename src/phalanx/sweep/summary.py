@@ -1,5 +1,6 @@
 """Summaries of a sweep store: means with 95 % confidence intervals per grid cell, failure
-rates, histograms. Pure functions of the store; nothing is re-simulated.
+rates, histograms, and the random inputs that drive each metric (`drivers`). Pure functions of
+the store; nothing is re-simulated.
 
 Per run, a metric is reduced over the followers by the mean (the fleet average). Runs whose
 status is not "ok" are counted in the failure rate and left out of the means. The interval is
