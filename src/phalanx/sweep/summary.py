@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import math
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -55,6 +54,14 @@ def mean_ci(values: np.ndarray) -> tuple[int, float, float, float]:
     return n, m, m - half, m + half
 
 
+def fleet_mean(values: np.ndarray) -> np.ndarray:
+    """Mean over the last axis (followers) of the finite values; NaN where none is finite."""
+    finite = np.isfinite(values)
+    n = finite.sum(axis=-1)
+    total = np.where(finite, values, 0.0).sum(axis=-1)
+    return np.where(n > 0, total / np.maximum(n, 1), np.nan)
+
+
 def summarize(ds: xr.Dataset, attrs: dict, per_follower: bool = False) -> pd.DataFrame:
     """One row per (grid cell[, follower], metric): n, failures, mean, CI."""
     labels = attrs.get("cell_labels") or ["all"]
@@ -70,7 +77,7 @@ def summarize(ds: xr.Dataset, attrs: dict, per_follower: bool = False) -> pd.Dat
             groups = (
                 [(int(f), vals[:, j]) for j, f in enumerate(ds.follower.values)]
                 if per_follower
-                else [("mean", np.nanmean(vals, axis=1) if vals.size else vals.reshape(-1))]
+                else [("mean", fleet_mean(vals))]
             )
             for who, v in groups:
                 n, mean, lo, hi = mean_ci(v)
@@ -103,10 +110,7 @@ def histograms(ds: xr.Dataset, attrs: dict, out: Path, metrics=("rms_e1", "rms_e
         cols = min(n_cells, 3)
         rows = math.ceil(n_cells / cols)
         fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.2 * rows), squeeze=False)
-        v_all = ds[m].values
-        n_fin = np.isfinite(v_all).sum(axis=1)
-        total = np.where(np.isfinite(v_all), v_all, 0.0).sum(axis=1)
-        values = np.where(n_fin > 0, total / np.maximum(n_fin, 1), np.nan)  # fleet mean
+        values = fleet_mean(ds[m].values)
         for cell, label in enumerate(labels):
             ax = axes[cell // cols][cell % cols]
             v = values[(ds.cell.values == cell) & ok]
@@ -218,9 +222,7 @@ def drivers(ds: xr.Dataset, attrs: dict, alpha: float = 0.05) -> pd.DataFrame:
             vals = ds[m].values[sel]  # (runs, followers)
             groups = [(int(f), vals[:, j]) for j, f in enumerate(ds.follower.values)]
             if vals.size:
-                with np.errstate(all="ignore"), warnings.catch_warnings():
-                    warnings.simplefilter("ignore", RuntimeWarning)  # all followers NaN
-                    groups.append(("mean", np.nanmean(vals, axis=1)))
+                groups.append(("mean", fleet_mean(vals)))
             for who, y in groups:
                 y_ok = np.isfinite(y)
                 y_ranks = _ranks(y) if y_ok.all() else None
