@@ -18,8 +18,8 @@ import diffrax
 import jax
 import jax.numpy as jnp
 
-from phalanx.sim.simulate import _rms_norm
-from phalanx.sim.solvers import ADAPTIVE_SOLVERS
+from phalanx.sim._simulate import _rms_norm
+from phalanx.sim._solvers import ADAPTIVE_SOLVERS
 
 
 def step_floor(n_states: int, settings, horizon: float = 2.0, repeats: int = 3) -> float:

@@ -14,7 +14,7 @@ from __future__ import annotations
 import argparse
 import time
 
-from phalanx._jax import set_process_defaults
+from phalanx._config import set_process_defaults
 
 set_process_defaults()  # the XLA flags and EQX_ON_ERROR of the phalanx command
 
@@ -24,7 +24,8 @@ import phalanx  # noqa: F401
 
 
 def make_builts(n: int, t_final: float, seed: int = 0):
-    from phalanx.scenario import build, load_scenario
+    from phalanx.scenario._build import build
+    from phalanx.scenario._load import load_scenario
 
     rng = np.random.default_rng(seed)
     return [
@@ -43,14 +44,14 @@ def make_builts(n: int, t_final: float, seed: int = 0):
 
 
 def run_loop(builts):
-    from phalanx.sim.simulate import simulate
+    from phalanx.sim._simulate import simulate
 
     for b in builts:
         simulate(b.loop, b.y0, b.t_final, b.sample_rate, b.settings, b.guards)
 
 
 def run_batches(builts, width):
-    from phalanx.sim.batch import simulate_batch
+    from phalanx.sim._batch import simulate_batch
 
     b = builts[0]
     for k in range(0, len(builts), width):

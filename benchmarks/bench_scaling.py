@@ -20,7 +20,7 @@ import argparse
 import math
 import time
 
-from phalanx._jax import set_process_defaults
+from phalanx._config import set_process_defaults
 
 set_process_defaults()  # the XLA flags and EQX_ON_ERROR of the phalanx command
 
@@ -74,8 +74,9 @@ def main() -> None:
     ap.add_argument("--sizes", default="4,16,64,256,1024")
     ap.add_argument("--t-final", type=float, default=2.0)
     args = ap.parse_args()
-    from phalanx.scenario import build, validate_scenario
-    from phalanx.sim.simulate import simulate
+    from phalanx.scenario._build import build
+    from phalanx.scenario._load import validate_scenario
+    from phalanx.sim._simulate import simulate
 
     print(f"two-level tree, t_final = {args.t_final} s, tsit5 rtol 1e-6 atol 1e-8, 10 Hz output")
     for n in [int(s) for s in args.sizes.split(",") if s]:

@@ -18,13 +18,14 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from phalanx._jax import set_process_defaults
+from phalanx._config import set_process_defaults
 
 set_process_defaults()  # the XLA flags and EQX_ON_ERROR of the phalanx command
 
 import phalanx
-from phalanx.scenario import build, load_scenario
-from phalanx.sim.simulate import simulate
+from phalanx.scenario._build import build
+from phalanx.scenario._load import load_scenario
+from phalanx.sim._simulate import simulate
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from reference.closed_loop_numpy import simulate_reference

@@ -8,9 +8,9 @@ import xarray as xr
 from PIL import Image
 from typer.testing import CliRunner
 
-from phalanx import animate as anim
-from phalanx.cli import app
-from phalanx.results import save
+from phalanx.cli._commands import app
+from phalanx.io import _animate as anim
+from phalanx.io._results import save
 
 
 def synthetic_result(n: int = 31) -> xr.Dataset:

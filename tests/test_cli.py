@@ -17,11 +17,10 @@ import pytest
 import typer
 from typer.testing import CliRunner
 
-import phalanx._jax  # noqa: F401  (float64 for JAX)
-from phalanx.cli import app
-from phalanx.results import load
-from phalanx.scenario import load_scenario, validate_scenario
-from phalanx.scenario.load import bundled_dir
+import phalanx._config  # noqa: F401  (float64 for JAX)
+from phalanx.cli._commands import app
+from phalanx.io._results import load
+from phalanx.scenario._load import bundled_dir, load_scenario, validate_scenario
 
 FIGURES = (
     "fig3_trajectories.png",

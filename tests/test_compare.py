@@ -8,10 +8,10 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
-from phalanx.cli import app
-from phalanx.compare import controller_overrides
-from phalanx.results import load
-from phalanx.scenario import load_scenario
+from phalanx.cli._commands import app
+from phalanx.io._results import load
+from phalanx.scenario._load import load_scenario
+from phalanx.sweep._compare import controller_overrides
 
 HORIZON = ["--set", "sim.t_final=30", "--set", "sim.sample_rate=20"]
 
@@ -86,7 +86,7 @@ def test_compare_rejects_unknown_kind(tmp_path):
 
 
 def test_findings_say_undetermined_when_no_window_resolves_chattering(compared):
-    from phalanx.compare import findings
+    from phalanx.sweep._compare import findings
 
     out, _ = compared
     frame = pd.read_csv(out / "metrics.csv", dtype={"robot": str})

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from phalanx import metrics as mt
+from phalanx.analysis import _metrics as mt
 
 RATE = 100.0
 T = np.arange(0, int(20 * RATE) + 1) / RATE  # 0..20 s

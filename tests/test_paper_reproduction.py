@@ -11,11 +11,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import phalanx._jax  # noqa: F401  (float64)
-from phalanx.metrics import formation_table
-from phalanx.results import to_dataset
-from phalanx.scenario import build, load_scenario
-from phalanx.sim.simulate import simulate
+import phalanx._config  # noqa: F401  (float64)
+from phalanx.analysis._metrics import formation_table
+from phalanx.io._results import to_dataset
+from phalanx.scenario._build import build
+from phalanx.scenario._load import load_scenario
+from phalanx.sim._simulate import simulate
 
 
 def _run(name: str, overrides: list[str] | None = None):

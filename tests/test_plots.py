@@ -10,7 +10,7 @@ import pytest
 import xarray as xr
 from matplotlib.figure import Figure
 
-from phalanx import plots
+from phalanx.io import _figures as plots
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 LEADERS = np.array([-1, 0, 0, 1, 2])  # paper Fig. 2: 1, 2 follow 0; 3 follows 1; 4 follows 2

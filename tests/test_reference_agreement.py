@@ -24,8 +24,9 @@ import numpy as np
 import pytest
 
 import phalanx  # noqa: F401  (float64)
-from phalanx.scenario import build, load_scenario
-from phalanx.sim.simulate import simulate
+from phalanx.scenario._build import build
+from phalanx.scenario._load import load_scenario
+from phalanx.sim._simulate import simulate
 from reference.closed_loop_numpy import simulate_reference
 
 T_FINAL = 20.0

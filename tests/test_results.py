@@ -12,10 +12,11 @@ import pytest
 import xarray as xr
 
 import phalanx
-import phalanx._jax  # float64 for JAX (also binds `phalanx` used below)
-from phalanx.results import load, save, to_dataset
-from phalanx.scenario import build, load_scenario, validate_scenario
-from phalanx.sim.simulate import simulate
+import phalanx._config  # float64 for JAX (also binds `phalanx` used below)
+from phalanx.io._results import load, save, to_dataset
+from phalanx.scenario._build import build
+from phalanx.scenario._load import load_scenario, validate_scenario
+from phalanx.sim._simulate import simulate
 
 # The same short horizon as tests/sim/test_failures.py and tests/test_cli.py: one compiled program.
 T_FINAL = 0.5
@@ -169,7 +170,8 @@ def test_save_overwrites_an_existing_result(ds, tmp_path):
 
 def test_library_api_is_float64_without_importing_phalanx_jax():
     code = (
-        "from phalanx.scenario import build, load_scenario\n"
+        "from phalanx.scenario._build import build\n"
+        "from phalanx.scenario._load import load_scenario\n"
         "b = build(load_scenario('paper-sine'))\n"
         "print(b.y0.pose.dtype, b.loop.sensor_offset.dtype)\n"
     )

@@ -12,8 +12,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import phalanx._jax  # noqa: F401  (float64 for JAX)
-from phalanx.signals import Constant, Pulses, SignalSum, Sinusoid
+import phalanx._config  # noqa: F401  (float64 for JAX)
+from phalanx._signals import Constant, Pulses, SignalSum, Sinusoid
 
 # one compiled evaluator for any signal of a given structure: t is traced, not baked in
 evaluate = eqx.filter_jit(lambda signal, t: signal(t))
@@ -167,8 +167,8 @@ def test_pulses_vmapped_over_time():
 
 
 # ------------------------------------------------------- step, ramp, pulse train, multisine
-from phalanx.formation.reference import FormationReference, ReferenceChange  # noqa: E402
-from phalanx.signals import MultiSine, PulseTrain, Ramp, SmoothStep, smoothstep  # noqa: E402
+from phalanx._signals import MultiSine, PulseTrain, Ramp, SmoothStep, smoothstep  # noqa: E402
+from phalanx.formation._reference import FormationReference, ReferenceChange  # noqa: E402
 
 
 def test_ramp_is_zero_before_start_and_linear_after():

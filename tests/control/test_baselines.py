@@ -13,12 +13,14 @@ import numpy as np
 import pytest
 
 import phalanx
-from phalanx.control.base import Measurement
-from phalanx.control.baselines import ExactModelController, lpsi_velocity
-from phalanx.results import to_dataset
-from phalanx.scenario import ScenarioError, build, load_scenario
-from phalanx.scenario.controllers import CONTROLLER_KINDS
-from phalanx.sim.simulate import simulate
+from phalanx.control._base import Measurement
+from phalanx.control.baselines._common import lpsi_velocity
+from phalanx.control.baselines._exact_model import ExactModelController
+from phalanx.io._results import to_dataset
+from phalanx.scenario._build import build
+from phalanx.scenario._controllers import CONTROLLER_KINDS
+from phalanx.scenario._load import ScenarioError, load_scenario
+from phalanx.sim._simulate import simulate
 
 CLEAN = ["attacks=[]", "disturbances=[]", "sim.t_final=20"]
 MIXED = [

@@ -22,10 +22,10 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-import phalanx._jax  # noqa: F401  (float64 for JAX)
-from phalanx.control import CentreBasis, SecureController, SecureGains, SecureState
-from phalanx.control.secure import Measurement
-from phalanx.robots import input_matrix_B
+import phalanx._config  # noqa: F401  (float64 for JAX)
+from phalanx.control._rbf import CentreBasis
+from phalanx.control._secure import Measurement, SecureController, SecureGains, SecureState
+from phalanx.robots._dynamics import input_matrix_B
 
 N_H = 5  # a small RBF basis: the controller's algebra does not depend on its size
 

@@ -18,9 +18,9 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-import phalanx._jax  # noqa: F401  (float64 for JAX)
-from phalanx.formation import lpsi_rates, pair_geometry, wrap_angle
-from phalanx.robots import unicycle_rates
+import phalanx._config  # noqa: F401  (float64 for JAX)
+from phalanx.formation._geometry import lpsi_rates, pair_geometry, wrap_angle
+from phalanx.robots._kinematics import unicycle_rates
 
 PI = math.pi
 

@@ -26,8 +26,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import phalanx._jax  # noqa: F401  (float64 for JAX)
-from phalanx.robots import (
+import phalanx._config  # noqa: F401  (float64 for JAX)
+from phalanx.robots._dynamics import (
+    PAPER_ROBOT,
     RobotParams,
     coriolis_matrix,
     damping_matrix,
@@ -36,7 +37,6 @@ from phalanx.robots import (
     paper_robot_params,
     velocity_derivative,
 )
-from phalanx.robots.dynamics import PAPER_ROBOT
 
 jax.config.update("jax_enable_x64", True)
 

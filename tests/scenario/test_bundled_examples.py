@@ -13,8 +13,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from phalanx.scenario import build, bundled_description, load_scenario
-from phalanx.sim.simulate import simulate
+from phalanx.scenario._build import build
+from phalanx.scenario._load import bundled_description, load_scenario
+from phalanx.sim._simulate import simulate
 
 NEW = ("tree-20", "wedge-to-column", "uncertain-random")
 

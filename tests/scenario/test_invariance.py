@@ -14,8 +14,9 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from phalanx.scenario import build, load_scenario
-from phalanx.sim.simulate import simulate
+from phalanx.scenario._build import build
+from phalanx.scenario._load import load_scenario
+from phalanx.sim._simulate import simulate
 
 SHORT = ["sim.t_final=2.0", "sim.solver=rk4", "sim.dt=1e-3", "sim.sample_rate=50"]
 

@@ -12,17 +12,19 @@ from pathlib import Path
 
 import pytest
 
-import phalanx._jax  # noqa: F401  (float64 for JAX)
-from phalanx.scenario import (
-    Scenario,
+import phalanx._config  # noqa: F401  (float64 for JAX)
+from phalanx.scenario._build import build
+from phalanx.scenario._load import (
     ScenarioError,
-    build,
+    apply_overrides,
+    bundled_dir,
     bundled_names,
     load_scenario,
+    parse_override,
     scenario_to_toml,
     validate_scenario,
 )
-from phalanx.scenario.load import apply_overrides, bundled_dir, parse_override
+from phalanx.scenario._schema import Scenario
 
 BUNDLED = ("paper-sine", "paper-impulse")
 

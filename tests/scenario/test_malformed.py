@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from phalanx.scenario import ScenarioError, load_scenario
+from phalanx.scenario._load import ScenarioError, load_scenario
 
 CORPUS = Path(__file__).parent / "malformed"
 FILES = sorted(CORPUS.glob("*.toml"))

@@ -11,8 +11,13 @@ import tomllib
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from phalanx.scenario import ScenarioError, validate_scenario
-from phalanx.scenario.load import bundled_dir, bundled_names, resolve
+from phalanx.scenario._load import (
+    ScenarioError,
+    bundled_dir,
+    bundled_names,
+    resolve,
+    validate_scenario,
+)
 
 
 def _load(name: str) -> dict:

@@ -8,8 +8,9 @@ import jax
 import numpy as np
 import pytest
 
-from phalanx.control.rbf import CentreBasis, LatticeBasis
-from phalanx.scenario import ScenarioError, build, load_scenario
+from phalanx.control._rbf import CentreBasis, LatticeBasis
+from phalanx.scenario._build import build
+from phalanx.scenario._load import ScenarioError, load_scenario
 
 LATTICE = [list(c) for c in itertools.product([-1.0, 0.0, 1.0], repeat=6)]
 

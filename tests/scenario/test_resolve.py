@@ -9,10 +9,9 @@ import math
 import numpy as np
 import pytest
 
-from phalanx.robots.leader import waypoint_problems, waypoint_profile
-from phalanx.scenario import load_scenario, scenario_to_toml
-from phalanx.scenario.load import resolve
-from phalanx.scenario.schema import NormalDist, UniformDist
+from phalanx.robots._leader import waypoint_problems, waypoint_profile
+from phalanx.scenario._load import load_scenario, resolve, scenario_to_toml
+from phalanx.scenario._schema import NormalDist, UniformDist
 
 SCN = "uncertain-random"
 

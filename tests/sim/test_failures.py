@@ -14,10 +14,11 @@ import re
 import numpy as np
 import pytest
 
-import phalanx._jax  # noqa: F401  (float64 for JAX)
-from phalanx.results import to_dataset
-from phalanx.scenario import build, load_scenario
-from phalanx.sim.simulate import Failure, sample_times, simulate
+import phalanx._config  # noqa: F401  (float64 for JAX)
+from phalanx.io._results import to_dataset
+from phalanx.scenario._build import build
+from phalanx.scenario._load import load_scenario
+from phalanx.sim._simulate import Failure, sample_times, simulate
 
 T_FINAL = 0.5
 GRID = sample_times(T_FINAL, 100.0)

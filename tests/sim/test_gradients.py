@@ -13,8 +13,9 @@ import jax
 import jax.numpy as jnp
 import pytest
 
-from phalanx.scenario import build, load_scenario
-from phalanx.sim.simulate import solve_chunk
+from phalanx.scenario._build import build
+from phalanx.scenario._load import load_scenario
+from phalanx.sim._simulate import solve_chunk
 
 T = 0.3
 

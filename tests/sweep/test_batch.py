@@ -6,9 +6,10 @@ from __future__ import annotations
 import jax
 import numpy as np
 
-from phalanx.scenario import build, load_scenario
-from phalanx.sim.batch import simulate_batch, structure_key
-from phalanx.sim.simulate import simulate
+from phalanx.scenario._build import build
+from phalanx.scenario._load import load_scenario
+from phalanx.sim._batch import simulate_batch, structure_key
+from phalanx.sim._simulate import simulate
 
 
 def _built(m_b: float, phase: float, t_final: float = 1.0):

@@ -12,9 +12,9 @@ import time
 
 import numpy as np
 
-from phalanx.sweep import store
-from phalanx.sweep.runner import run_sweep
-from phalanx.sweep.spec import load_sweep
+from phalanx.sweep import _store as store
+from phalanx.sweep._runner import run_sweep
+from phalanx.sweep._spec import load_sweep
 
 SWEEP = """
 name = "killme"
@@ -67,7 +67,7 @@ def test_killed_sweep_resumes_with_every_run_once(tmp_path):
     assert (ds.status.values == "ok").all()
     assert np.isfinite(ds.rms_e1.values).all() and np.isfinite(ds.trace_e1.values).all()
     # runs computed before and after the kill agree with a fresh computation of the same run
-    from phalanx.sweep.replay import replay
+    from phalanx.sweep._replay import replay
 
     for run in (min(before), 9):
         assert replay(out, run).identical

@@ -17,12 +17,12 @@ from hypothesis import strategies as st
 from scipy import stats
 from typer.testing import CliRunner
 
-from phalanx.sweep import store
-from phalanx.sweep.commands import register
-from phalanx.sweep.replay import replay
-from phalanx.sweep.runner import SweepRefused, run_sweep
-from phalanx.sweep.spec import SweepError, load_sweep
-from phalanx.sweep.summary import mean_ci, summarize, t_quantile_975
+from phalanx.cli._sweep import register
+from phalanx.sweep import _store as store
+from phalanx.sweep._replay import replay
+from phalanx.sweep._runner import SweepRefused, run_sweep
+from phalanx.sweep._spec import SweepError, load_sweep
+from phalanx.sweep._summary import mean_ci, summarize, t_quantile_975
 
 SWEEP = """
 name = "tiny"
@@ -287,7 +287,7 @@ def test_bundled_monte_carlo_compares_controllers_on_paired_draws():
     every cell, labels that name the kind, and each cell's first run is a valid scenario."""
     from pathlib import Path
 
-    from phalanx.scenario import load_scenario
+    from phalanx.scenario._load import load_scenario
 
     plan = load_sweep(Path(__file__).parents[2] / "sweeps" / "paper-mc.toml")
     assert plan.n_runs == 1000
@@ -306,8 +306,8 @@ def test_bundled_chattering_sweep_reuses_the_monte_carlo_draws():
     docs/findings.md can compare the two stores run by run), and its metrics are valid."""
     from pathlib import Path
 
-    from phalanx.metrics import RUN_METRICS
-    from phalanx.scenario import load_scenario
+    from phalanx.analysis._metrics import RUN_METRICS
+    from phalanx.scenario._load import load_scenario
 
     sweeps = Path(__file__).parents[2] / "sweeps"
     plan, mc = load_sweep(sweeps / "chattering.toml"), load_sweep(sweeps / "paper-mc.toml")
@@ -327,8 +327,8 @@ def test_bundled_chattering_sweep_reuses_the_monte_carlo_draws():
 
 def test_sweep_keeps_comparison_metrics(tmp_path):
     """Chattering and attack-estimate metrics can be kept per run, and replay checks them."""
-    from phalanx.metrics import comparison_table
-    from phalanx.results import load
+    from phalanx.analysis._metrics import comparison_table
+    from phalanx.io._results import load
 
     sweep = tmp_path / "m.toml"
     sweep.write_text(
@@ -384,7 +384,7 @@ def _synthetic_store(n: int = 40):
 
 
 def test_drivers_find_threshold_and_circular_effects_and_not_noise():
-    from phalanx.sweep.summary import drivers, spearman, strongest_drivers
+    from phalanx.sweep._summary import drivers, spearman, strongest_drivers
 
     ds, attrs, mass, phase = _synthetic_store()
     table = drivers(ds, attrs)
@@ -413,7 +413,7 @@ def test_drivers_find_threshold_and_circular_effects_and_not_noise():
 
 
 def test_driver_p_values_and_the_bonferroni_threshold_per_cell():
-    from phalanx.sweep.summary import _p_value, circular_linear, drivers
+    from phalanx.sweep._summary import _p_value, circular_linear, drivers
 
     for rho, n in ((0.3, 40), (-0.45, 12), (0.05, 250)):
         assert _p_value("spearman", rho, n) == pytest.approx(
@@ -467,7 +467,7 @@ def test_driver_p_values_and_the_bonferroni_threshold_per_cell():
     st.integers(0, 2**32 - 1),
 )
 def test_circular_linear_does_not_depend_on_the_angle_origin(angles, shift, seed):
-    from phalanx.sweep.summary import circular_linear
+    from phalanx.sweep._summary import circular_linear
 
     x = np.array(angles)
     y = np.random.default_rng(seed).standard_normal(x.size)
@@ -480,7 +480,7 @@ def test_circular_linear_does_not_depend_on_the_angle_origin(angles, shift, seed
 @settings(max_examples=50, deadline=None)
 @given(st.lists(st.tuples(st.integers(-5, 5), st.floats(-1e3, 1e3)), min_size=3, max_size=30))
 def test_spearman_equals_scipy(pairs):
-    from phalanx.sweep.summary import spearman
+    from phalanx.sweep._summary import spearman
 
     x, y = (np.array(v, float) for v in zip(*pairs, strict=True))
     want = stats.spearmanr(x, y)[0] if np.ptp(x) > 0 and np.ptp(y) > 0 else math.nan

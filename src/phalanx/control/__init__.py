@@ -1,19 +1,3 @@
-"""Follower controllers: the paper's secure controller (eqs. 7-24) and its building blocks."""
+"""Follower controllers: the paper's secure controller (eqs. 7-24) and its building blocks.
 
-from .base import ControllerSignals, FollowerController, Measurement, Oracle
-from .dsc import filter_rate
-from .rbf import CentreBasis, LatticeBasis
-from .secure import SecureController, SecureGains, SecureState
-
-__all__ = [
-    "CentreBasis",
-    "ControllerSignals",
-    "FollowerController",
-    "LatticeBasis",
-    "Measurement",
-    "Oracle",
-    "SecureController",
-    "SecureGains",
-    "SecureState",
-    "filter_rate",
-]
+Internal: the public API is `phalanx` itself (phalanx/__init__.py)."""

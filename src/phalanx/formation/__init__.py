@@ -1,5 +1,3 @@
-"""Leader-follower geometry (eq. 1), the l-psi model (eq. 4) and the desired formation."""
+"""Leader-follower geometry (eq. 1), the l-psi model (eq. 4) and the desired formation.
 
-from .geometry import PairGeometry, lpsi_rates, pair_geometry, wrap_angle
-
-__all__ = ["PairGeometry", "lpsi_rates", "pair_geometry", "wrap_angle"]
+Internal: the public API is `phalanx` itself (phalanx/__init__.py)."""

@@ -1,5 +1,3 @@
-"""Channels between robots and the deception attacks on them (eq. 5)."""
+"""Channels between robots and the deception attacks on them (eq. 5).
 
-from .attacks import FIELDS, LinkAttack, NetworkAttacks
-
-__all__ = ["FIELDS", "LinkAttack", "NetworkAttacks"]
+Internal: the public API is `phalanx` itself (phalanx/__init__.py)."""

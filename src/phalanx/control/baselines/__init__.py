@@ -8,21 +8,5 @@
                    with the true M, C, D and tau_d (reads `Measurement.oracle`)
 - sliding_mode.py  robust two-level sliding-mode formation control with boundary layers, in the
                    spirit of Defoort et al. (the paper's reference [24])
-"""
 
-from .common import FilteredVelocityState, NominalModel, lpsi_velocity
-from .exact_model import ExactModelController, ExactModelGains
-from .kinematic import KinematicController, KinematicGains
-from .sliding_mode import SlidingModeController, SlidingModeGains
-
-__all__ = [
-    "ExactModelController",
-    "ExactModelGains",
-    "FilteredVelocityState",
-    "KinematicController",
-    "KinematicGains",
-    "NominalModel",
-    "SlidingModeController",
-    "SlidingModeGains",
-    "lpsi_velocity",
-]
+Internal: the public API is `phalanx` itself (phalanx/__init__.py)."""

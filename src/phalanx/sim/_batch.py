@@ -36,8 +36,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .closed_loop import ClosedLoop, FleetState, Record
-from .simulate import (
+from ._closed_loop import ClosedLoop, FleetState, Record
+from ._simulate import (
     ChunkOutput,
     Failure,
     Guards,

@@ -19,7 +19,7 @@ import equinox as eqx
 import jax.numpy as jnp
 from jax import Array
 
-from ..robots.dynamics import RobotParams
+from ..robots._dynamics import RobotParams
 
 
 class Oracle(NamedTuple):

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
-from . import store
+from . import _store as store
 
 
 @dataclass
@@ -27,11 +27,12 @@ class Replay:
 
 
 def replay(path: Path, run: int) -> Replay:
-    from ..metrics import run_metrics
-    from ..results import to_dataset
-    from ..scenario import build, scenario_to_toml
-    from ..sim.batch import simulate_batch
-    from .spec import scenario_from
+    from ..analysis._metrics import run_metrics
+    from ..io._results import to_dataset
+    from ..scenario._build import build
+    from ..scenario._load import scenario_to_toml
+    from ..sim._batch import simulate_batch
+    from ._spec import scenario_from
 
     attrs = store.read_attrs(path)
     runs = store.open_runs(path)

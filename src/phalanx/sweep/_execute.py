@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import xarray as xr
 
-from .._jax import set_process_defaults
+from .._config import set_process_defaults
 
 
 @dataclass(frozen=True)
@@ -59,11 +59,12 @@ def trace_times(t_final: float, rate: float) -> np.ndarray:
 
 def run_chunk(job: ChunkJob) -> ChunkResult:
     _ensure_worker_setup()
-    from ..metrics import run_metrics
-    from ..results import to_dataset
-    from ..scenario import ScenarioError, build
-    from ..sim.batch import simulate_batch, structure_key
-    from .spec import scenario_from
+    from ..analysis._metrics import run_metrics
+    from ..io._results import to_dataset
+    from ..scenario._build import build
+    from ..scenario._load import ScenarioError
+    from ..sim._batch import simulate_batch, structure_key
+    from ._spec import scenario_from
 
     t_start = time.perf_counter()
     n, n_f = len(job.runs), len(job.follower_ids)

@@ -16,10 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .._jax import XLA_SINGLE_THREAD, set_process_defaults
-from . import store
-from .execute import ChunkJob, ChunkResult, run_chunk
-from .spec import SweepPlan
+from .._config import XLA_SINGLE_THREAD, set_process_defaults
+from . import _store as store
+from ._execute import ChunkJob, ChunkResult, run_chunk
+from ._spec import SweepPlan
 
 
 class SweepRefused(Exception):
@@ -42,10 +42,10 @@ def _metric_names(plan: SweepPlan) -> tuple[tuple[int, ...], tuple[str, ...]]:
     import jax
     import jax.numpy as jnp
 
-    from ..metrics import FORMATION_COLUMNS, RUN_METRICS
-    from ..results import to_dataset
-    from ..scenario import build
-    from ..sim.simulate import Trajectory
+    from ..analysis._metrics import FORMATION_COLUMNS, RUN_METRICS
+    from ..io._results import to_dataset
+    from ..scenario._build import build
+    from ..sim._simulate import Trajectory
 
     built = build(plan.base_scenario)
     shapes = jax.eval_shape(built.loop.record, jnp.asarray(0.0), built.y0)
@@ -71,7 +71,7 @@ def _metric_names(plan: SweepPlan) -> tuple[tuple[int, ...], tuple[str, ...]]:
 
 def store_attrs(plan: SweepPlan, follower_ids, metrics) -> dict:
     from .. import __version__
-    from ..results import git_commit
+    from ..io._results import git_commit
 
     spec = plan.spec
     return {

@@ -25,9 +25,9 @@ from __future__ import annotations
 import equinox as eqx
 from jax import Array
 
-from ..base import FollowerController, Measurement
-from ..dsc import filter_rate
-from .common import FilteredVelocityState, NominalModel, baseline_signals, lpsi_velocity
+from .._base import FollowerController, Measurement
+from .._dsc import filter_rate
+from ._common import FilteredVelocityState, NominalModel, baseline_signals, lpsi_velocity
 
 
 class KinematicGains(eqx.Module):

@@ -13,7 +13,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from ..signals import Signal
+from .._signals import Signal
 
 FIELDS = ("theta", "v", "omega")
 """Order of the transmitted fields; attack arrays have this trailing axis."""

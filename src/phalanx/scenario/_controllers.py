@@ -14,19 +14,15 @@ import jax.numpy as jnp
 import numpy as np
 from pydantic import Field
 
-from ..control.base import FollowerController
-from ..control.baselines import (
-    ExactModelController,
-    KinematicController,
-    KinematicGains,
-    NominalModel,
-    SlidingModeController,
-    SlidingModeGains,
-)
-from ..control.rbf import CentreBasis, LatticeBasis
-from ..control.secure import SecureController, SecureGains
-from ..robots.dynamics import PAPER_ROBOT, RobotParams
-from .types import Finite, NonNegative, Positive, Strict
+from ..control._base import FollowerController
+from ..control._rbf import CentreBasis, LatticeBasis
+from ..control._secure import SecureController, SecureGains
+from ..control.baselines._common import NominalModel
+from ..control.baselines._exact_model import ExactModelController
+from ..control.baselines._kinematic import KinematicController, KinematicGains
+from ..control.baselines._sliding_mode import SlidingModeController, SlidingModeGains
+from ..robots._dynamics import PAPER_ROBOT, RobotParams
+from ._types import Finite, NonNegative, Positive, Strict
 
 
 def stack(values) -> jnp.ndarray:

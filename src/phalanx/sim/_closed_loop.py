@@ -17,15 +17,15 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from ..control.base import FollowerController, Measurement, Oracle
-from ..disturbances import Disturbances
-from ..formation.geometry import pair_geometry, wrap_angle
-from ..formation.reference import FormationReference
-from ..network.attacks import NetworkAttacks
-from ..network.attacks import received as received_data
-from ..robots.dynamics import RobotParams, velocity_derivative
-from ..robots.kinematics import unicycle_rates
-from ..robots.leader import VelocityProfile
+from .._disturbances import Disturbances
+from ..control._base import FollowerController, Measurement, Oracle
+from ..formation._geometry import pair_geometry, wrap_angle
+from ..formation._reference import FormationReference
+from ..network._attacks import NetworkAttacks
+from ..network._attacks import received as received_data
+from ..robots._dynamics import RobotParams, velocity_derivative
+from ..robots._kinematics import unicycle_rates
+from ..robots._leader import VelocityProfile
 
 
 class FleetState(eqx.Module):

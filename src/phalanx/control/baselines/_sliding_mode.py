@@ -30,10 +30,10 @@ import equinox as eqx
 import jax.numpy as jnp
 from jax import Array
 
-from ...formation.geometry import wrap_angle
-from ..base import FollowerController, Measurement
-from ..dsc import filter_rate
-from .common import FilteredVelocityState, NominalModel, baseline_signals, lpsi_velocity
+from ...formation._geometry import wrap_angle
+from .._base import FollowerController, Measurement
+from .._dsc import filter_rate
+from ._common import FilteredVelocityState, NominalModel, baseline_signals, lpsi_velocity
 
 
 def sat(x: Array) -> Array:

@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from ..signals import SignalSum
+from .._signals import SignalSum
 
 
 class VelocityProfile(eqx.Module):

@@ -97,7 +97,7 @@ def clean_partial(path: Path) -> None:
 
 def write_chunk(path: Path, chunk: int, ds: xr.Dataset, full: dict[int, xr.Dataset]) -> None:
     """Write one chunk atomically: first its full series, then the chunk group by a rename."""
-    from ..results import save
+    from ..io._results import save
 
     for run, fds in full.items():
         save(fds, path / "full" / f"run-{run:06d}.nc")  # itself written to a temp name + rename

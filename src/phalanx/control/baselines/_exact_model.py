@@ -20,10 +20,10 @@ from __future__ import annotations
 
 from jax import Array
 
-from ..base import FollowerController, Measurement
-from ..dsc import filter_rate
-from .common import FilteredVelocityState, baseline_signals, computed_torque, lpsi_velocity
-from .kinematic import KinematicGains
+from .._base import FollowerController, Measurement
+from .._dsc import filter_rate
+from ._common import FilteredVelocityState, baseline_signals, computed_torque, lpsi_velocity
+from ._kinematic import KinematicGains
 
 ExactModelGains = KinematicGains
 

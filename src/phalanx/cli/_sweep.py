@@ -60,8 +60,8 @@ def sweep(
         TimeRemainingColumn,
     )
 
-    from .runner import SweepRefused, run_sweep
-    from .spec import SweepError, load_sweep
+    from ..sweep._runner import SweepRefused, run_sweep
+    from ..sweep._spec import SweepError, load_sweep
 
     if not sweep_file.is_file():
         raise _fail(f"{str(sweep_file)!r}: no such sweep file")
@@ -126,7 +126,7 @@ def sweep(
 
 
 def _open_store(path: Path):
-    from . import store
+    from ..sweep import _store as store
 
     try:
         attrs = store.read_attrs(path)
@@ -152,7 +152,7 @@ def summary(
     failure rates, histograms of rms_e1 / rms_e2 per grid cell, and the random inputs that
     drive the metrics (Spearman rho, circular-linear R for phases; significant ones per cell
     after Bonferroni printed, every pair in FIGURES/drivers.csv)."""
-    from .summary import drivers, histograms, strongest_drivers, summarize
+    from ..sweep._summary import drivers, histograms, strongest_drivers, summarize
 
     attrs, runs = _open_store(store_path)
     df = summarize(runs, attrs, per_follower=per_follower)
@@ -227,11 +227,11 @@ def replay(
     `phalanx run` writes them) and check that its metrics equal the stored ones bit for bit."""
     import phalanx
 
-    from . import store
-    from .replay import replay as do_replay
+    from ..sweep import _store as store
+    from ..sweep._replay import replay as do_replay
 
     phalanx.enable_compilation_cache()
-    from ..results import save
+    from ..io._results import save
 
     try:
         rep = do_replay(store_path, run_id)

@@ -22,7 +22,7 @@ from pathlib import Path
 import pandas as pd
 import xarray as xr
 
-from .metrics import COMPARISON_COLUMNS, comparison_table, formation_summary
+from ..analysis._metrics import COMPARISON_COLUMNS, comparison_table, formation_summary
 
 DEFAULT_CONTROLLERS = ("secure", "dsc-rbfn", "kinematic", "exact-model", "sliding-mode")
 CHATTER_THRESHOLD = 0.1  # HF power fraction of tau above which a follower is said to chatter
@@ -50,9 +50,10 @@ def run_controller(
 ) -> xr.Dataset:
     """Run `scenario` (+ `overrides`) with every follower on `kind`; save the result and the
     resolved scenario in `out_dir`; return the result Dataset (status "failed" on failure)."""
-    from .results import save, to_dataset
-    from .scenario import build, load_scenario, scenario_to_toml
-    from .sim.simulate import simulate
+    from ..io._results import save, to_dataset
+    from ..scenario._build import build
+    from ..scenario._load import load_scenario, scenario_to_toml
+    from ..sim._simulate import simulate
 
     base = load_scenario(scenario, list(overrides))
     scn = load_scenario(scenario, [*overrides, *controller_overrides(base, kind)])
@@ -263,7 +264,7 @@ def compare(
     figures: bool = True,
 ) -> Comparison:
     """Run every controller, then write metrics.csv, the overlay figures and report.md."""
-    from .scenario import load_scenario
+    from ..scenario._load import load_scenario
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -279,7 +280,7 @@ def compare(
     frame.to_csv(csv, index=False)
     figs: list[Path] = []
     if figures:
-        from .plots_compare import write_compare_figures
+        from ..io._compare_figures import write_compare_figures
 
         figs = write_compare_figures(results, out)
     text = findings(results, frame, t_start)

@@ -16,10 +16,10 @@ import equinox as eqx
 import jax.numpy as jnp
 from jax import Array
 
-from ..formation.geometry import wrap_angle
-from .base import ControllerSignals, FollowerController, Measurement
-from .dsc import filter_rate
-from .rbf import CentreBasis, LatticeBasis
+from ..formation._geometry import wrap_angle
+from ._base import ControllerSignals, FollowerController, Measurement
+from ._dsc import filter_rate
+from ._rbf import CentreBasis, LatticeBasis
 
 
 class SecureGains(eqx.Module):

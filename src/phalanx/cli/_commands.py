@@ -12,7 +12,7 @@ import tempfile
 from pathlib import Path
 from typing import Annotated
 
-from ._jax import set_process_defaults
+from .._config import set_process_defaults
 
 set_process_defaults()  # before anything imports equinox or starts XLA
 
@@ -51,7 +51,7 @@ def _writable_dir(path: Path) -> Path:
 
 
 def _load(scenario: str, overrides: list[str] | None):
-    from .scenario import ScenarioError, load_scenario
+    from ..scenario._load import ScenarioError, load_scenario
 
     try:
         return load_scenario(scenario, overrides or [])
@@ -60,7 +60,7 @@ def _load(scenario: str, overrides: list[str] | None):
 
 
 def _metrics_table(ds, title: str) -> Table:
-    from .metrics import formation_table
+    from ..analysis._metrics import formation_table
 
     m = formation_table(ds)
     table = Table(title=title, title_justify="left")
@@ -105,14 +105,15 @@ def run(
     and print per-follower metrics (RMS and max |e1|, |e2| over t >= 10 s, peak |tau|)."""
     scn = _load(scenario, set_)
     out = _writable_dir(out)
-    from . import _jax
+    from .. import _config
 
-    _jax.enable_compilation_cache()
+    _config.enable_compilation_cache()
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from .results import save, to_dataset
-    from .scenario import build, scenario_to_toml
-    from .sim.simulate import simulate
+    from ..io._results import save, to_dataset
+    from ..scenario._build import build
+    from ..scenario._load import scenario_to_toml
+    from ..sim._simulate import simulate
 
     try:
         built = build(scn)
@@ -140,7 +141,7 @@ def run(
     path = save(ds, out / "result.nc")
     written = [path, out / "scenario.toml"]
     if figures:
-        from .plots import write_figures
+        from ..io._figures import write_figures
 
         impulse = any(a.signal.kind == "pulses" for a in scn.attacks)
         written += write_figures(ds, out, impulse_panels=impulse)
@@ -162,7 +163,8 @@ def validate(
     set_: Annotated[list[str] | None, typer.Option("--set", help="Overrides, key=value.")] = None,
 ) -> None:
     """Check scenario files without running them: prints 'ok' or every error."""
-    from .scenario import ScenarioError, build, load_scenario
+    from ..scenario._build import build
+    from ..scenario._load import ScenarioError, load_scenario
 
     failed = False
     for f in files:
@@ -187,8 +189,7 @@ def scenarios(
     ] = None,
 ) -> None:
     """List the bundled scenarios with a one-line description each."""
-    from .scenario import bundled_description, bundled_names
-    from .scenario.load import bundled_dir
+    from ..scenario._load import bundled_description, bundled_dir, bundled_names
 
     if show is not None:
         if show not in bundled_names():
@@ -206,7 +207,7 @@ def scenarios(
 
 
 def _open_result(path: Path):
-    from .results import load
+    from ..io._results import load
 
     if not path.is_file():
         raise _fail(f"{str(path)!r}: no such result file")
@@ -231,7 +232,7 @@ def _frame_tables(df, columns, title: str, keys=("robot",)) -> list[Table]:
     columns)."""
     from rich import box
 
-    from .compare import _fmt, column_label
+    from ..sweep._compare import _fmt, column_label
 
     def width(texts) -> int:
         return max(len(t) for t in texts) + 3
@@ -265,7 +266,7 @@ def metrics(result: Annotated[Path, typer.Argument(help="A result.nc written by 
     """Print the per-follower metrics of an existing result: the run table, then IAE/ITAE,
     settling times, ultimate bounds, effort, chattering and attack-bound estimates (formulas:
     docs/results.md, Metrics), with formation rows (mean, max over followers)."""
-    from .compare import metrics_frame
+    from ..sweep._compare import metrics_frame
 
     ds = _open_result(result)
     console.print(
@@ -290,7 +291,7 @@ def plot(
     ] = None,
 ) -> None:
     """Redraw the figures of an existing result (never re-simulates)."""
-    from .plots import write_figures
+    from ..io._figures import write_figures
 
     ds = _open_result(result)
     out = _writable_dir(out or result.parent)
@@ -320,7 +321,7 @@ def compare(
     """Run one scenario once per controller (same seed, same attacks: every follower switched
     to that kind), print a metrics table, write DIR/<kind>/result.nc, metrics.csv, overlay
     figures and report.md."""
-    from .scenario.controllers import CONTROLLER_KINDS
+    from ..scenario._controllers import CONTROLLER_KINDS
 
     kinds = [k.strip() for k in controllers.split(",") if k.strip()]
     unknown = [k for k in kinds if k not in CONTROLLER_KINDS]
@@ -332,17 +333,17 @@ def compare(
     if len(set(kinds)) != len(kinds):
         raise _fail("--controllers: a kind is listed twice")
     base = _load(scenario, set_)
-    from .compare import controller_overrides
+    from ..sweep._compare import controller_overrides
 
     for k in kinds:  # validate every run before simulating any
         _load(scenario, [*(set_ or []), *controller_overrides(base, k)])
     out = _writable_dir(out)
-    from . import _jax
+    from .. import _config
 
-    _jax.enable_compilation_cache()
+    _config.enable_compilation_cache()
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from .compare import compare as run_compare
+    from ..sweep._compare import compare as run_compare
 
     progress = Progress(
         TextColumn("[bold]{task.description}"), BarColumn(),
@@ -402,7 +403,7 @@ def animate(
 ) -> None:
     """Animate a result: robots as oriented triangles, sensor points, leader-follower links
     (red dashed while that link is attacked), trails. GIF via Pillow; MP4 needs ffmpeg."""
-    from .animate import AnimationError, write_animation
+    from ..io._animate import AnimationError, write_animation
 
     ds = _open_result(result)
     try:
@@ -413,7 +414,7 @@ def animate(
 
 
 def _register_sweep_commands() -> None:
-    from .sweep.commands import register
+    from ._sweep import register
 
     register(app)
 

@@ -14,12 +14,12 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
-from . import __version__
-from .disturbances import WHEELS
-from .network.attacks import FIELDS
-from .scenario.build import BuiltScenario
-from .scenario.load import scenario_to_toml
-from .sim.simulate import Trajectory
+from .. import __version__
+from .._disturbances import WHEELS
+from ..network._attacks import FIELDS
+from ..scenario._build import BuiltScenario
+from ..scenario._load import scenario_to_toml
+from ..sim._simulate import Trajectory
 
 CHANNELS = ("linear", "angular")
 

@@ -12,7 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from ..signals import Signal
+from .._signals import Signal
 
 
 class ReferenceChange(eqx.Module):

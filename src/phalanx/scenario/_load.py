@@ -16,8 +16,8 @@ import numpy as np
 import pydantic
 import tomli_w
 
-from ..robots.leader import waypoint_profile
-from .schema import (
+from ..robots._leader import waypoint_profile
+from ._schema import (
     Distribution,
     RobotParamsSpec,
     Scenario,

@@ -21,7 +21,7 @@ import numpy as np
 import pydantic
 from pydantic import Field, model_validator
 
-from ..scenario.load import (
+from ..scenario._load import (
     ScenarioError,
     _split_path,
     apply_overrides,
@@ -30,8 +30,8 @@ from ..scenario.load import (
     scenario_to_toml,
     validate_scenario,
 )
-from ..scenario.schema import Scenario
-from ..scenario.types import Angle, Finite, Positive, Strict
+from ..scenario._schema import Scenario
+from ..scenario._types import Angle, Finite, Positive, Strict
 
 
 class SweepError(Exception):
@@ -372,7 +372,7 @@ def scenario_from(base_toml: str, overrides: list[str], source: str = "run") -> 
 
 
 def _problem(msg: str):
-    from ..scenario.load import Problem
+    from ..scenario._load import Problem
 
     return Problem("", msg)
 

@@ -13,12 +13,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..disturbances import WHEELS, Disturbances, WheelDisturbance
-from ..formation.reference import FormationReference, ReferenceChange
-from ..network.attacks import FIELDS, LinkAttack, NetworkAttacks
-from ..robots.dynamics import RobotParams
-from ..robots.leader import VelocityProfile
-from ..signals import (
+from .._disturbances import WHEELS, Disturbances, WheelDisturbance
+from .._signals import (
     Constant,
     MultiSine,
     Pulses,
@@ -29,10 +25,14 @@ from ..signals import (
     Sinusoid,
     SmoothStep,
 )
-from ..sim.closed_loop import ClosedLoop, ControllerGroup, FleetState, initial_fleet_state
-from ..sim.simulate import Guards, SolverSettings
-from .load import resolve
-from .schema import RobotParamsSpec, Scenario
+from ..formation._reference import FormationReference, ReferenceChange
+from ..network._attacks import FIELDS, LinkAttack, NetworkAttacks
+from ..robots._dynamics import RobotParams
+from ..robots._leader import VelocityProfile
+from ..sim._closed_loop import ClosedLoop, ControllerGroup, FleetState, initial_fleet_state
+from ..sim._simulate import Guards, SolverSettings
+from ._load import resolve
+from ._schema import RobotParamsSpec, Scenario
 
 
 @dataclass(frozen=True)

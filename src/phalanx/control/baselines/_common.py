@@ -33,9 +33,9 @@ import equinox as eqx
 import jax.numpy as jnp
 from jax import Array
 
-from ...formation.geometry import wrap_angle
-from ...robots.dynamics import RobotParams, coriolis_matrix, damping_matrix, mass_matrix
-from ..base import ControllerSignals, Measurement, nan2
+from ...formation._geometry import wrap_angle
+from ...robots._dynamics import RobotParams, coriolis_matrix, damping_matrix, mass_matrix
+from .._base import ControllerSignals, Measurement, nan2
 
 
 class LpsiVelocity(NamedTuple):

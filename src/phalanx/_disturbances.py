@@ -6,8 +6,8 @@ import equinox as eqx
 import numpy as np
 from jax import Array
 
-from .network.attacks import sum_into
-from .signals import Signal
+from ._signals import Signal
+from .network._attacks import sum_into
 
 WHEELS = ("right", "left")
 

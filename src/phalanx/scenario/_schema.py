@@ -22,9 +22,9 @@ from pydantic import (
     model_validator,
 )
 
-from ..robots.leader import initial_heading, waypoint_problems
-from .controllers import CONTROLLER_KINDS, ControllerSpec, SecureSpec, merge_controller
-from .types import Angle, Finite, NonNegative, Positive, Strict, Time
+from ..robots._leader import initial_heading, waypoint_problems
+from ._controllers import CONTROLLER_KINDS, ControllerSpec, SecureSpec, merge_controller
+from ._types import Angle, Finite, NonNegative, Positive, Strict, Time
 
 
 # ---------------------------------------------------------------- signals of time

@@ -22,9 +22,9 @@ import numpy as np
 from jax import Array
 from jax.flatten_util import ravel_pytree
 
-from ..formation.geometry import pair_geometry
-from .closed_loop import ClosedLoop, FleetState, Record
-from .solvers import ADAPTIVE_SOLVERS, FIXED_SOLVERS
+from ..formation._geometry import pair_geometry
+from ._closed_loop import ClosedLoop, FleetState, Record
+from ._solvers import ADAPTIVE_SOLVERS, FIXED_SOLVERS
 
 
 @dataclasses.dataclass(frozen=True)

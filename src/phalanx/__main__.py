@@ -1,0 +1,5 @@
+"""`python -m phalanx ...`: the `phalanx` command."""
+
+from .cli import main
+
+main()
