@@ -16,11 +16,9 @@ from matplotlib import animation
 from matplotlib.figure import Figure
 from matplotlib.patches import Polygon
 
+from .._errors import AnimationError
+
 ATTACK_VARS = ("attack_theta", "attack_v", "attack_w")
-
-
-class AnimationError(ValueError):
-    """The animation cannot be written (format, missing encoder, empty result)."""
 
 
 def triangle(x: float, y: float, theta: float, size: float) -> np.ndarray:

@@ -8,7 +8,6 @@ import math
 import tomllib
 import types
 import typing
-from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
@@ -16,6 +15,7 @@ import numpy as np
 import pydantic
 import tomli_w
 
+from .._errors import Problem, ScenarioError
 from ..robots._leader import waypoint_profile
 from ._schema import (
     Distribution,
@@ -23,27 +23,6 @@ from ._schema import (
     Scenario,
     ScenarioConsistencyError,
 )
-
-
-@dataclass(frozen=True)
-class Problem:
-    path: str
-    message: str
-
-
-class ScenarioError(Exception):
-    """A scenario that cannot be used; `problems` lists every issue found."""
-
-    def __init__(self, source: str, problems: list[Problem]):
-        self.source = source
-        self.problems = problems
-        super().__init__(self.render())
-
-    def render(self) -> str:
-        return "\n".join(
-            f"{self.source}: {p.path}: {p.message}" if p.path else f"{self.source}: {p.message}"
-            for p in self.problems
-        )
 
 
 # --------------------------------------------------------------------- bundled scenarios

@@ -17,12 +17,13 @@ from pathlib import Path
 import numpy as np
 
 from .._config import XLA_SINGLE_THREAD, set_process_defaults
+from .._errors import SweepError
 from . import _store as store
 from ._execute import ChunkJob, ChunkResult, run_chunk
 from ._spec import SweepPlan
 
 
-class SweepRefused(Exception):
+class SweepRefused(SweepError):
     """The sweep cannot start (existing store, resume mismatch ...)."""
 
 

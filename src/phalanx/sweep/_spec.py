@@ -21,8 +21,8 @@ import numpy as np
 import pydantic
 from pydantic import Field, model_validator
 
+from .._errors import Problem, ScenarioError, SweepError
 from ..scenario._load import (
-    ScenarioError,
     _split_path,
     apply_overrides,
     parse_override,
@@ -32,10 +32,6 @@ from ..scenario._load import (
 )
 from ..scenario._schema import Scenario
 from ..scenario._types import Angle, Finite, Positive, Strict
-
-
-class SweepError(Exception):
-    """A sweep file that cannot be used (message: `file: key.path: problem` lines)."""
 
 
 # ----------------------------------------------------------------- distributions
@@ -367,14 +363,8 @@ def scenario_from(base_toml: str, overrides: list[str], source: str = "run") -> 
     try:
         data = apply_overrides(data, [parse_override(o) for o in overrides])
     except ValueError as exc:
-        raise ScenarioError(source, [_problem(str(exc))]) from None
+        raise ScenarioError(source, [Problem("", str(exc))]) from None
     return validate_scenario(data, source)
-
-
-def _problem(msg: str):
-    from ..scenario._load import Problem
-
-    return Problem("", msg)
 
 
 def run_scenario(plan: SweepPlan, run: int) -> Scenario:

@@ -28,6 +28,8 @@ import numpy as np
 import xarray as xr
 import zarr
 
+from .._errors import StoreError
+
 FORMAT = "phalanx-sweep/1"
 DEPENDENCIES = (
     "jax",
@@ -40,10 +42,6 @@ DEPENDENCIES = (
     "dask",
     "distributed",
 )
-
-
-class StoreError(Exception):
-    pass
 
 
 def dependency_versions() -> dict[str, str]:

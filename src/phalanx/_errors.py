@@ -1,0 +1,93 @@
+"""The errors phalanx raises on purpose, all under one base class.
+
+Every error here says what is wrong in words a user can act on (the file, key, robot or time).
+The command line prints it on one line and exits with its `exit_code`: 2 for input that cannot
+be used, 1 for a computation that failed (what was computed is kept).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, ClassVar
+
+if TYPE_CHECKING:
+    import xarray as xr
+
+
+class PhalanxError(Exception):
+    """Base class of every error phalanx raises on purpose."""
+
+    exit_code: ClassVar[int] = 2
+
+
+@dataclass(frozen=True)
+class Problem:
+    """One problem of a scenario: the key path (empty: the whole file) and what is wrong."""
+
+    path: str
+    message: str
+
+
+class ScenarioError(PhalanxError):
+    """A scenario that cannot be used; `problems` lists every issue found, `source` names the
+    file (or bundled scenario) they are in."""
+
+    def __init__(self, source: str, problems: list[Problem]):
+        self.source = source
+        self.problems = problems
+        super().__init__(self.render())
+
+    def render(self) -> str:
+        return "\n".join(
+            f"{self.source}: {p.path}: {p.message}" if p.path else f"{self.source}: {p.message}"
+            for p in self.problems
+        )
+
+
+class SweepError(PhalanxError):
+    """A sweep file that cannot be used, or a sweep that cannot start (message: one
+    `file: key.path: problem` line per problem)."""
+
+
+class StoreError(PhalanxError):
+    """A sweep store that cannot be read or resumed."""
+
+
+class ResultError(PhalanxError):
+    """A file that is not a readable phalanx result."""
+
+
+class AnimationError(PhalanxError):
+    """An animation that cannot be written (format, missing encoder, empty result)."""
+
+
+class PluginError(PhalanxError):
+    """A controller, plant or signal kind that cannot be registered or loaded."""
+
+
+class SimulationError(PhalanxError):
+    """A run that stopped early: a guard tripped (leader-follower distance, speed, position,
+    a non-finite state), the solver failed, or the user interrupted it.
+
+    `dataset` holds every sample computed up to `time` (the result layout, status "failed");
+    `robot` is the robot id it is attributed to (None: not attributable to one robot),
+    `quantity` what went wrong (e.g. "leader-follower distance l") and `reason` why.
+    """
+
+    exit_code: ClassVar[int] = 1
+
+    def __init__(
+        self,
+        message: str,
+        dataset: xr.Dataset,
+        robot: int | None,
+        quantity: str,
+        time: float,
+        reason: str,
+    ):
+        super().__init__(message)
+        self.dataset = dataset
+        self.robot = robot
+        self.quantity = quantity
+        self.time = time
+        self.reason = reason
