@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 
 import phalanx
+from phalanx._registry import controllers as controller_registry
 from phalanx.control._base import Measurement
 from phalanx.control.baselines._common import lpsi_velocity
 from phalanx.control.baselines._exact_model import ExactModelController
 from phalanx.io._results import to_dataset
 from phalanx.scenario._build import build
-from phalanx.scenario._controllers import CONTROLLER_KINDS
 from phalanx.scenario._load import ScenarioError, load_scenario
 from phalanx.sim._simulate import simulate
 
@@ -43,7 +43,7 @@ def clean_run():
 
 
 def test_every_kind_is_registered():
-    assert set(CONTROLLER_KINDS) == {"secure", "dsc-rbfn", "kinematic", "exact-model",
+    assert set(controller_registry.names()) == {"secure", "dsc-rbfn", "kinematic", "exact-model",
                                      "sliding-mode"}  # fmt: skip
 
 

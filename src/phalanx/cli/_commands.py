@@ -321,14 +321,14 @@ def compare(
     """Run one scenario once per controller (same seed, same attacks: every follower switched
     to that kind), print a metrics table, write DIR/<kind>/result.nc, metrics.csv, overlay
     figures and report.md."""
-    from ..scenario._controllers import CONTROLLER_KINDS
+    from .._registry import controllers as controller_registry
 
     kinds = [k.strip() for k in controllers.split(",") if k.strip()]
-    unknown = [k for k in kinds if k not in CONTROLLER_KINDS]
+    unknown = [k for k in kinds if k not in controller_registry.names()]
     if not kinds or unknown:
         raise _fail(
             f"--controllers: unknown kind(s) {', '.join(map(repr, unknown)) or '(none given)'}; "
-            f"known: {', '.join(CONTROLLER_KINDS)}"
+            f"known: {', '.join(controller_registry.names())}"
         )
     if len(set(kinds)) != len(kinds):
         raise _fail("--controllers: a kind is listed twice")

@@ -6,31 +6,22 @@ a scenario file.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .. import _registry
 from .._disturbances import WHEELS, Disturbances, WheelDisturbance
-from .._signals import (
-    Constant,
-    MultiSine,
-    Pulses,
-    PulseTrain,
-    Ramp,
-    Signal,
-    SignalSum,
-    Sinusoid,
-    SmoothStep,
-)
+from .._signals import Signal, SignalSum, SmoothStep
 from ..formation._reference import FormationReference, ReferenceChange
 from ..network._attacks import FIELDS, LinkAttack, NetworkAttacks
 from ..robots._dynamics import RobotParams
 from ..robots._leader import VelocityProfile
 from ..sim._closed_loop import ClosedLoop, ControllerGroup, FleetState, initial_fleet_state
 from ..sim._simulate import Guards, SolverSettings
+from ._kinds import SignalTable
 from ._load import resolve
 from ._schema import RobotParamsSpec, Scenario
 
@@ -53,26 +44,42 @@ class BuiltScenario:
         return tuple(self.robot_ids[k] for k in self.loop.followers)
 
 
-def build_signal(spec, t_final: float) -> Signal:
-    """The engine signal of a resolved signal spec (no `random`: see load.resolve). `t_final`
-    bounds an endless pulse train, whose edges must be listed as discontinuities."""
-    window = dict(start=spec.start, end=spec.end)
-    if spec.kind in ("constant", "step"):
-        return Constant(spec.value, **window)
-    if spec.kind == "ramp":
-        return Ramp(spec.slope, **window)
-    if spec.kind in ("sine", "cosine"):
-        phase = spec.phase + (math.pi / 2 if spec.kind == "cosine" else 0.0)
-        return Sinusoid(spec.amplitude, spec.hz, phase=phase, offset=spec.offset, **window)
-    if spec.kind == "pulses":
-        return Pulses(spec.times, spec.values, spec.width, **window)
-    if spec.kind == "pulse_train":
-        # identical on [0, t_final]: the train is cut one period after the run ends
-        end = min(spec.end, t_final + spec.period)
-        return PulseTrain(spec.amplitude, spec.period, spec.width, spec.start, end)
-    if spec.kind == "multisine":
-        return MultiSine(spec.amplitudes, spec.frequencies, spec.phases, **window)
-    raise ValueError(f"signal kind {spec.kind!r} must be resolved before build")
+def build_signal(spec: SignalTable, t_final: float) -> Signal:
+    """The engine signal of a resolved signal table (no `random`: see _load.resolve), built by
+    its registered kind. `t_final` bounds what must be finite on [0, t_final] (the edges of an
+    endless pulse train, each a discontinuity)."""
+    kind = _registry.signals.get(spec.kind)
+    assert kind is not None, spec.kind  # validated tables name registered kinds
+    return kind.build(spec, t_final)
+
+
+def structure_of(tree) -> tuple:
+    """What must be equal for two engine objects to be stacked and vmapped together: the class,
+    the pytree layout with its static fields, and every leaf's shape and dtype."""
+    leaves, treedef = jax.tree.flatten(tree)
+    return (
+        type(tree),
+        treedef,
+        tuple((np.shape(x), np.asarray(x).dtype.str) for x in leaves),
+    )
+
+
+def stack_by_structure(items: list) -> list[tuple[tuple[int, ...], object]]:
+    """(positions, stacked object) per structure, in order of first appearance: the objects of
+    one structure stacked along a new leading axis of their leaves (float64 arrays)."""
+    groups: dict[tuple, list[int]] = {}
+    for k, item in enumerate(items):
+        groups.setdefault(structure_of(item), []).append(k)
+    return [
+        (
+            tuple(slots),
+            jax.tree.map(
+                lambda *xs: jnp.asarray(np.stack([np.asarray(x) for x in xs])),
+                *[items[k] for k in slots],
+            ),
+        )
+        for slots in groups.values()
+    ]
 
 
 def reference_parts(value) -> tuple[float, list[SmoothStep]]:
@@ -89,6 +96,13 @@ def reference_parts(value) -> tuple[float, list[SmoothStep]]:
 def _robot_params(scn: Scenario, robot) -> RobotParamsSpec:
     overrides = {k: v for k, v in robot.params.model_dump().items() if v is not None}
     return scn.robot_params.model_copy(update=overrides)
+
+
+def _controller(spec):
+    """One follower's engine controller, built by its registered kind."""
+    kind = _registry.controllers.get(spec.kind)
+    assert kind is not None, spec.kind  # validated tables name registered kinds
+    return kind.build(spec)
 
 
 def build(scn: Scenario) -> BuiltScenario:
@@ -111,15 +125,11 @@ def build(scn: Scenario) -> BuiltScenario:
     robots = RobotParams(
         **{k: stack([getattr(p, k) for p in params]) for k in RobotParams.__annotations__}
     )
-    groups: dict[tuple, list[int]] = {}  # group key -> follower slots
-    specs = [scn.controller_for(r.id) for r in follower_robots]
-    for slot_k, spec in enumerate(specs):
-        groups.setdefault(spec.group_key(), []).append(slot_k)
     controllers = tuple(
-        ControllerGroup(
-            slots=tuple(slots), controller=type(specs[slots[0]]).build([specs[k] for k in slots])
+        ControllerGroup(slots=slots, controller=stacked)
+        for slots, stacked in stack_by_structure(
+            [_controller(scn.controller_for(r.id)) for r in follower_robots]
         )
-        for slots in groups.values()
     )
 
     def edge_value(rid: int, key: str):

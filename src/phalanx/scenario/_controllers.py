@@ -1,19 +1,19 @@
-"""Controller kinds a scenario can choose per follower: their spec (the scenario keys) and how
-a group of followers with the same kind is turned into one stacked engine controller.
+"""phalanx's own controller kinds: the options a scenario gives each (the `[controller]` keys),
+how one follower's engine controller is built from them, and their registration
+(phalanx/_registry.py), where a user's own kinds join them.
 
-To add a controller: write its engine module under phalanx/control/, then here a spec model with
-`kind: Literal["name"]`, a `group_key` (what must be equal for followers to be vmapped together)
-and a `build(specs)` classmethod; add it to CONTROLLER_SPECS.
+Followers whose built controllers have the same structure (class, static fields, leaf shapes) are
+stacked into one controller and evaluated together under vmap (scenario/_build.py).
 """
 
 from __future__ import annotations
 
 from typing import Annotated, Literal
 
-import jax.numpy as jnp
 import numpy as np
 from pydantic import Field
 
+from .. import _registry
 from ..control._base import FollowerController
 from ..control._rbf import CentreBasis, LatticeBasis
 from ..control._secure import SecureController, SecureGains
@@ -22,11 +22,13 @@ from ..control.baselines._exact_model import ExactModelController
 from ..control.baselines._kinematic import KinematicController, KinematicGains
 from ..control.baselines._sliding_mode import SlidingModeController, SlidingModeGains
 from ..robots._dynamics import PAPER_ROBOT, RobotParams
+from ._kinds import ControllerTable
 from ._types import Finite, NonNegative, Positive, Strict
 
 
-def stack(values) -> jnp.ndarray:
-    return jnp.asarray(np.asarray(values, dtype=np.float64))
+def leaf(value) -> np.ndarray:
+    """An option value as an engine leaf: a float64 array (stacked over followers later)."""
+    return np.asarray(value, dtype=np.float64)
 
 
 SECURE_GAINS = ("k1", "k2", "k3", "k4", "gamma_v", "gamma_w", "gamma_1", "gamma_2",
@@ -43,22 +45,16 @@ class RBFSpec(Strict):
     )
     width: Positive = 2.0
 
-    def layout(self) -> tuple:
-        """What followers must share to be vmapped together."""
-        return ("centres", len(self.centres)) if self.centres else ("lattice", len(self.levels))
-
-    @staticmethod
-    def build(specs: list[RBFSpec]):
-        width = stack([s.width for s in specs])
-        if specs[0].centres:
-            return CentreBasis(centres_=stack([s.centres for s in specs]), width=width)
-        return LatticeBasis(levels=stack([s.levels for s in specs]), width=width, dim=6)
+    def build(self) -> LatticeBasis | CentreBasis:
+        if self.centres:
+            return CentreBasis(centres_=leaf(self.centres), width=leaf(self.width))
+        return LatticeBasis(levels=leaf(self.levels), width=leaf(self.width), dim=6)
 
 
 Pair = Annotated[list[Positive], Field(min_length=2, max_length=2)]
 
 
-class SecureSpec(Strict):
+class SecureSpec(ControllerTable):
     """The paper's secure controller, eqs. (7)-(24); defaults are the gains of Section 4."""
 
     kind: Literal["secure"] = "secure"
@@ -79,21 +75,16 @@ class SecureSpec(Strict):
     attack_compensation: bool = True
     rbf: RBFSpec = Field(default_factory=RBFSpec)
 
-    def group_key(self) -> tuple:
-        return (self.kind, self.rbf.layout(), self.compensates)
-
     @property
     def compensates(self) -> bool:
         return self.attack_compensation
 
-    @classmethod
-    def build(cls, specs: list[SecureSpec]) -> FollowerController:
-        gains = SecureGains(
-            **{k: stack([getattr(s, k) for s in specs]) for k in SECURE_GAINS},
-            filter_time=stack([s.filter_time for s in specs]),
-        )
-        basis = RBFSpec.build([s.rbf for s in specs])
-        return SecureController(gains, basis, attack_compensation=specs[0].compensates)
+
+def build_secure(spec: SecureSpec) -> FollowerController:
+    gains = SecureGains(
+        **{k: leaf(getattr(spec, k)) for k in SECURE_GAINS}, filter_time=leaf(spec.filter_time)
+    )
+    return SecureController(gains, spec.rbf.build(), attack_compensation=spec.compensates)
 
 
 class DscRbfnSpec(SecureSpec):
@@ -122,16 +113,13 @@ class NominalModelSpec(Strict):
     d1: NonNegative = PAPER_ROBOT["d1"]
     d2: NonNegative = PAPER_ROBOT["d2"]
 
-
-def _nominal(specs) -> NominalModel:
-    return NominalModel(
-        RobotParams(**{k: stack([getattr(s.nominal, k) for s in specs]) for k in PAPER_ROBOT})
-    )
+    def build(self) -> NominalModel:
+        return NominalModel(RobotParams(**{k: leaf(getattr(self, k)) for k in PAPER_ROBOT}))
 
 
-class KinematicSpec(Strict):
+class KinematicSpec(ControllerTable):
     """Desai et al. (2001) l-psi kinematic law on received data + nominal computed torque
-    (control/baselines/kinematic.py).
+    (control/baselines/_kinematic.py).
 
     Defaults: k1 = k2 = 5 1/s, the paper's k1, k2, so the outer loops have the same nominal
     error rate as the secure controller; k_v = 20 1/s, four times faster, so the velocity loop
@@ -150,27 +138,21 @@ class KinematicSpec(Strict):
     w_max: Positive = 4.0
     nominal: NominalModelSpec = Field(default_factory=NominalModelSpec)
 
-    def group_key(self) -> tuple:
-        return (self.kind,)
 
-    @classmethod
-    def _gains(cls, specs) -> KinematicGains:
-        return KinematicGains(
-            **{
-                k: stack([getattr(s, k) for s in specs])
-                for k in ("k1", "k2", "k_v", "v_max", "w_max")
-            },
-            filter_time=stack([s.filter_time for s in specs]),
-        )
-
-    @classmethod
-    def build(cls, specs: list[KinematicSpec]) -> FollowerController:
-        return KinematicController(cls._gains(specs), _nominal(specs))
+def _kinematic_gains(spec: KinematicSpec | ExactModelSpec) -> KinematicGains:
+    return KinematicGains(
+        **{k: leaf(getattr(spec, k)) for k in ("k1", "k2", "k_v", "v_max", "w_max")},
+        filter_time=leaf(spec.filter_time),
+    )
 
 
-class ExactModelSpec(Strict):
+def build_kinematic(spec: KinematicSpec) -> FollowerController:
+    return KinematicController(_kinematic_gains(spec), spec.nominal.build())
+
+
+class ExactModelSpec(ControllerTable):
     """The ideal reference: the same outer law on CLEAN leader data and computed torque with
-    the TRUE plant and disturbance (control/baselines/exact_model.py; reads the simulator's
+    the TRUE plant and disturbance (control/baselines/_exact_model.py; reads the simulator's
     oracle). Gains as `kinematic`, for a like-for-like comparison."""
 
     kind: Literal["exact-model"] = "exact-model"
@@ -181,19 +163,16 @@ class ExactModelSpec(Strict):
     v_max: Positive = 2.0
     w_max: Positive = 4.0
 
-    def group_key(self) -> tuple:
-        return (self.kind,)
 
-    @classmethod
-    def build(cls, specs: list[ExactModelSpec]) -> FollowerController:
-        return ExactModelController(KinematicSpec._gains(specs))
+def build_exact_model(spec: ExactModelSpec) -> FollowerController:
+    return ExactModelController(_kinematic_gains(spec))
 
 
 SLIDING_GAINS = ("k1", "k2", "rho_v", "rho_w", "phi_e", "lam", "phi_s", "v_max", "w_max")
 
 
-class SlidingModeSpec(Strict):
-    """Robust two-level sliding mode with boundary layers (control/baselines/sliding_mode.py).
+class SlidingModeSpec(ControllerTable):
+    """Robust two-level sliding mode with boundary layers (control/baselines/_sliding_mode.py).
 
     Defaults: k1 = k2 = 5 1/s (the paper's); rho_v = 1 m/s and rho_w = 1 rad/s, the bounds of
     the paper's attacks (|sin|, |cos| <= 1), i.e. the designer is GIVEN the bound the secure
@@ -218,35 +197,32 @@ class SlidingModeSpec(Strict):
     w_max: Positive = 4.0
     nominal: NominalModelSpec = Field(default_factory=NominalModelSpec)
 
-    def group_key(self) -> tuple:
-        return (self.kind,)
 
-    @classmethod
-    def build(cls, specs: list[SlidingModeSpec]) -> FollowerController:
-        gains = SlidingModeGains(
-            **{k: stack([getattr(s, k) for s in specs]) for k in SLIDING_GAINS},
-            rho_tau=stack([s.rho_tau for s in specs]),
-            filter_time=stack([s.filter_time for s in specs]),
-        )
-        return SlidingModeController(gains, _nominal(specs))
+def build_sliding_mode(spec: SlidingModeSpec) -> FollowerController:
+    gains = SlidingModeGains(
+        **{k: leaf(getattr(spec, k)) for k in SLIDING_GAINS},
+        rho_tau=leaf(spec.rho_tau),
+        filter_time=leaf(spec.filter_time),
+    )
+    return SlidingModeController(gains, spec.nominal.build())
 
 
-CONTROLLER_SPECS = (SecureSpec, DscRbfnSpec, KinematicSpec, ExactModelSpec, SlidingModeSpec)
-CONTROLLER_KINDS = tuple(s.model_fields["kind"].default for s in CONTROLLER_SPECS)
-ControllerSpec = Annotated[
-    SecureSpec | DscRbfnSpec | KinematicSpec | ExactModelSpec | SlidingModeSpec,
-    Field(discriminator="kind"),
-]
+for _kind, _impl, _spec, _build in (
+    ("secure", SecureController, SecureSpec, build_secure),
+    ("dsc-rbfn", SecureController, DscRbfnSpec, build_secure),
+    ("kinematic", KinematicController, KinematicSpec, build_kinematic),
+    ("exact-model", ExactModelController, ExactModelSpec, build_exact_model),
+    ("sliding-mode", SlidingModeController, SlidingModeSpec, build_sliding_mode),
+):
+    _registry.controllers.register(_kind, _impl, _spec, _build, origin="phalanx")
 
 
-def merge_controller(default, override: dict):
-    """A follower's spec: `override` merged into `default` (tables merged key by key); an
+def merge_table(table_cls: type[ControllerTable], default, override: dict):
+    """A follower's table: `override` merged into `default` (tables merged key by key); an
     override with a different `kind` starts from that kind's defaults instead."""
-    from pydantic import TypeAdapter
-
     kind = override.get("kind", default.kind)
-    base = default.model_dump() if kind == default.kind else {"kind": kind}
-    return TypeAdapter(ControllerSpec).validate_python(_deep_merge(base, override))
+    base = default.model_dump(by_alias=True) if kind == default.kind else {"kind": kind}
+    return table_cls.model_validate(_deep_merge(base, override))
 
 
 def _deep_merge(base: dict, over: dict) -> dict:

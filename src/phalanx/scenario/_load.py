@@ -17,6 +17,7 @@ import tomli_w
 
 from .._errors import Problem, ScenarioError
 from ..robots._leader import waypoint_profile
+from ._kinds import kind_model
 from ._schema import (
     Distribution,
     RobotParamsSpec,
@@ -120,6 +121,8 @@ def apply_overrides(data: dict, overrides: list[tuple[str, object]]) -> dict:
                     raise ValueError(f"--set {key}: {part!r} is not inside a table")
                 node = node.setdefault(part, [] if isinstance(nxt, int) else {})
         last = parts[-1]
+        if last == "kind" and _switches_kind(parts, node, value):
+            node.clear()  # another kind starts from its own defaults
         if isinstance(last, int):
             if not isinstance(node, list) or last >= len(node):
                 raise ValueError(f"--set {key}: index [{last}] is out of range")
@@ -129,6 +132,22 @@ def apply_overrides(data: dict, overrides: list[tuple[str, object]]) -> dict:
         else:
             raise ValueError(f"--set {key}: {last!r} is not inside a table")
     return data
+
+
+KIND_TABLES = ("controller", "plant")  # tables whose other keys belong to their kind
+
+
+def _switches_kind(parts: list, node, value) -> bool:
+    """`--set controller.kind=X` (or a robot's, or a plant's) to another kind than the table
+    has: its other keys are the old kind's options, so the table restarts from X's defaults,
+    as a robot's own controller table with another kind does."""
+    return (
+        len(parts) >= 2
+        and parts[-2] in KIND_TABLES
+        and isinstance(node, dict)
+        and "kind" in node
+        and node["kind"] != value
+    )
 
 
 # --------------------------------------------------------------------- validation
@@ -173,9 +192,11 @@ def _walk_type(loc: tuple):
 
 def _unwrap(tp):
     """Strip Annotated / Optional / list wrappers; a union of models becomes {tag: member}, with
-    the tags pydantic puts in error locations (a signal's `kind`, or the `Tag` of a union chosen
-    by value shape, schema.tagged)."""
+    the tags pydantic puts in error locations (the `Tag` of a union chosen by value shape,
+    schema.tagged), and a table chosen by `kind` (scenario/_kinds.py) {kind: its model}."""
     while True:
+        if kind_model(tp):
+            return tp.registry.tables()
         origin = typing.get_origin(tp)
         if origin is typing.Annotated:
             tp = typing.get_args(tp)[0]
@@ -200,9 +221,6 @@ def _tag_of(member) -> tuple:
             if isinstance(meta, pydantic.Tag):
                 return meta.tag, typing.get_args(member)[0]
         return _tag_of(typing.get_args(member)[0])
-    fields = getattr(member, "model_fields", {})
-    if "kind" in fields:
-        return typing.get_args(fields["kind"].annotation)[0], member
     return None, None
 
 

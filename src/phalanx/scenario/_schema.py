@@ -17,152 +17,19 @@ from pydantic import (
     BeforeValidator,
     Discriminator,
     Field,
+    SerializeAsAny,
     Tag,
     create_model,
     model_validator,
 )
 
+from .. import _registry
 from ..robots._leader import initial_heading, waypoint_problems
-from ._controllers import CONTROLLER_KINDS, ControllerSpec, SecureSpec, merge_controller
-from ._types import Angle, Finite, NonNegative, Positive, Strict, Time
+from ._controllers import SecureSpec, merge_table
+from ._kinds import ControllerTable, SignalTable
+from ._types import Angle, Finite, NonNegative, Positive, Strict
 
-
-# ---------------------------------------------------------------- signals of time
-class _Windowed(Strict):
-    start: Annotated[Time, Field(description="window start [s]")] = -math.inf
-    end: Annotated[Time, Field(description="window end [s]")] = math.inf
-
-    @model_validator(mode="after")
-    def _window(self):
-        if math.isnan(self.start) or math.isnan(self.end):
-            raise ValueError("start and end must be numbers")
-        if not self.start < self.end:
-            raise ValueError(f"start ({self.start}) must be before end ({self.end})")
-        return self
-
-
-class ConstantSignal(_Windowed):
-    kind: Literal["constant"]
-    value: Finite
-
-
-class StepSignal(_Windowed):
-    """value from `start` on (until `end`, if given): a constant with a mandatory finite start."""
-
-    kind: Literal["step"]
-    value: Finite
-    start: Finite
-
-
-class RampSignal(_Windowed):
-    """slope (t - start) from `start` on (until `end`, if given)."""
-
-    kind: Literal["ramp"]
-    slope: Finite
-    start: Finite
-
-
-class _Periodic(_Windowed):
-    amplitude: Finite
-    frequency: Annotated[NonNegative | None, Field(description="[Hz]")] = None
-    angular_frequency: Annotated[NonNegative | None, Field(description="[rad/s]")] = None
-    phase: Angle = 0.0
-    offset: Finite = 0.0
-
-    @model_validator(mode="after")
-    def _one_frequency(self):
-        if (self.frequency is None) == (self.angular_frequency is None):
-            raise ValueError("give exactly one of frequency [Hz] or angular_frequency [rad/s]")
-        return self
-
-    @property
-    def hz(self) -> float:
-        if self.frequency is not None:
-            return self.frequency
-        return self.angular_frequency / (2.0 * math.pi)
-
-
-class SineSignal(_Periodic):
-    """offset + amplitude sin(2 pi f t + phase)."""
-
-    kind: Literal["sine"]
-
-
-class CosineSignal(_Periodic):
-    """offset + amplitude cos(2 pi f t + phase)."""
-
-    kind: Literal["cosine"]
-
-
-class PulseSignal(_Windowed):
-    """Rectangular pulses values[k] on [times[k], times[k] + width)."""
-
-    kind: Literal["pulses"]
-    times: list[Finite]
-    values: list[Finite]
-    width: Positive = 0.1
-
-    @model_validator(mode="after")
-    def _same_length(self):
-        if len(self.times) != len(self.values):
-            raise ValueError(
-                f"times ({len(self.times)}) and values ({len(self.values)}) differ in length"
-            )
-        return self
-
-
-class PulseTrainSignal(_Windowed):
-    """amplitude on [start + k period, start + k period + width), k = 0, 1, ..., until `end`."""
-
-    kind: Literal["pulse_train"]
-    amplitude: Finite
-    period: Positive
-    width: Positive
-    start: Finite = 0.0
-
-    @model_validator(mode="after")
-    def _shorter_than_period(self):
-        if not self.width < self.period:
-            raise ValueError(f"width ({self.width}) must be shorter than period ({self.period})")
-        return self
-
-
-class MultiSineSignal(_Windowed):
-    """sum_k amplitudes[k] sin(2 pi frequencies[k] t + phases[k]); what `random` resolves to."""
-
-    kind: Literal["multisine"]
-    amplitudes: Annotated[list[Finite], Field(min_length=1)]
-    frequencies: Annotated[list[NonNegative], Field(min_length=1, description="[Hz]")]
-    phases: Annotated[list[Angle], Field(min_length=1)]
-
-    @model_validator(mode="after")
-    def _same_length(self):
-        n = {len(self.amplitudes), len(self.frequencies), len(self.phases)}
-        if len(n) != 1:
-            raise ValueError(
-                f"amplitudes ({len(self.amplitudes)}), frequencies ({len(self.frequencies)}) "
-                f"and phases ({len(self.phases)}) differ in length"
-            )
-        return self
-
-
-class RandomSignal(_Windowed):
-    """Bounded, band-limited noise: `components` sinusoids of random frequency (<= cutoff [Hz]),
-    phase and amplitude with sum of |amplitudes| = bound, so |a(t)| <= bound. Drawn from sim.seed
-    and the signal's key path by `resolve`, which replaces it with the equivalent `multisine`."""
-
-    kind: Literal["random"]
-    bound: Positive
-    cutoff: Annotated[Positive, Field(description="[Hz]")]
-    components: Annotated[int, Field(gt=0, le=1000)] = 8
-
-
-SIGNAL_MODELS = (
-    ConstantSignal, StepSignal, RampSignal, SineSignal, CosineSignal, PulseSignal,
-    PulseTrainSignal, MultiSineSignal, RandomSignal,
-)  # fmt: skip
-SIGNAL_KINDS = tuple(typing.get_args(m.model_fields["kind"].annotation)[0] for m in SIGNAL_MODELS)
-SignalSpec = Annotated[typing.Union[SIGNAL_MODELS], Field(discriminator="kind")]  # noqa: UP007
+SignalSpec = SerializeAsAny[SignalTable]  # any registered signal kind (scenario/_signal_kinds.py)
 
 
 # ------------------------------------------- values that may be a number or a table (tagged)
@@ -476,8 +343,8 @@ class Scenario(Strict):
     description: str = ""
     sim: SimSpec = Field(default_factory=SimSpec)
     robot_params: RobotParamsSpec = Field(default_factory=RobotParamsSpec)
-    controller: Annotated[ControllerSpec, BeforeValidator(_secure_by_default)] = Field(
-        default_factory=SecureSpec
+    controller: Annotated[SerializeAsAny[ControllerTable], BeforeValidator(_secure_by_default)] = (
+        Field(default_factory=SecureSpec)
     )
     robots: list[RobotSpec] = Field(min_length=2)
     leader: LeaderSpec
@@ -593,8 +460,9 @@ class Scenario(Strict):
         if factor is None:
             return []
         followers = [r for r in self.robots if r.id != self.leader.robot]
-        try:
-            taus = [min(self.controller_for(r.id).filter_time) for r in followers]
+        try:  # a kind without a filter_time declares no time constant to check
+            taus = [min(getattr(self.controller_for(r.id), "filter_time", [math.inf]))
+                    for r in followers]  # fmt: skip
         except pydantic.ValidationError:
             return []  # reported as a controller problem
         tau = min(taus, default=math.inf)
@@ -609,10 +477,10 @@ class Scenario(Strict):
             ]
         return []
 
-    def controller_for(self, robot_id: int) -> ControllerSpec:
+    def controller_for(self, robot_id: int) -> ControllerTable:
         """The controller spec of one follower: [controller] merged with the robot's override."""
         robot = next(r for r in self.robots if r.id == robot_id)
-        return merge_controller(self.controller, robot.controller)
+        return merge_table(ControllerTable, self.controller, robot.controller)
 
     # convenience views used by the builder
     def parent_of(self) -> dict[int, int]:
@@ -625,7 +493,7 @@ def _display_loc(loc) -> str:
     for part in loc:
         if isinstance(part, int):
             out += f"[{part}]"
-        elif part not in CONTROLLER_KINDS:
+        elif part not in _registry.controllers.tables():
             out += f".{part}"
     return out
 
