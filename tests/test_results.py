@@ -173,7 +173,7 @@ def test_library_api_is_float64_without_importing_phalanx_jax():
         "from phalanx.scenario._build import build\n"
         "from phalanx.scenario._load import load_scenario\n"
         "b = build(load_scenario('paper-sine'))\n"
-        "print(b.y0.pose.dtype, b.loop.sensor_offset.dtype)\n"
+        "print(b.y0.leader_pose.dtype, b.loop.sensor_offset.dtype)\n"
     )
     out = subprocess.run(
         [sys.executable, "-W", "error::UserWarning", "-c", code],

@@ -80,7 +80,7 @@ def test_bundled_scenario_loads_and_builds(name):
     assert built.follower_ids == (1, 2, 3, 4)
     assert built.t_final == 80.0
     assert built.sample_rate == 100.0
-    assert built.y0.pose.shape == (4, 3)
+    assert built.loop.follower_poses(built.y0).shape == (4, 3)
 
 
 @pytest.mark.parametrize("name", BUNDLED)
@@ -209,8 +209,8 @@ def test_load_scenario_applies_overrides():
     built = build(scn)
     assert float(built.loop.reference.l_d[0]) == 2.5
     assert float(built.loop.reference.l_d[1]) == 3.0
-    assert float(built.loop.robots.m_b[0]) == 40.0
-    assert float(built.loop.robots.m_b[1]) == 30.0
+    assert float(built.loop.true_params().m_b[0]) == 40.0
+    assert float(built.loop.true_params().m_b[1]) == 30.0
 
 
 def test_load_scenario_out_of_range_index_is_a_scenario_error():

@@ -34,7 +34,8 @@ def _cost(built, ts, k1=None, mass_scale=None):
         gains = lambda lp: lp.controllers[0].controller.gains.k1  # noqa: E731
         loop = eqx.tree_at(gains, loop, jnp.full_like(gains(loop), k1))
     if mass_scale is not None:
-        loop = eqx.tree_at(lambda lp: lp.robots.m_b, loop, loop.robots.m_b * mass_scale)
+        m_b = lambda lp: lp.plants[0].plant.params.m_b  # noqa: E731
+        loop = eqx.tree_at(m_b, loop, m_b(loop) * mass_scale)
     out = solve_chunk(loop, built.y0, jnp.asarray(0.0), jnp.asarray(T), ts, built.settings,
                       built.guards)  # fmt: skip
     return jnp.sum(out.record.e1**2) + jnp.sum(out.record.e2**2)

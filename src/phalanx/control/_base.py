@@ -77,3 +77,15 @@ class FollowerController(eqx.Module):
         self, state, m: Measurement, received: Array
     ) -> tuple[Array, object, ControllerSignals]:
         """(torque (right, left), state time-derivative, recorded signals)."""
+
+    def velocity_command(self, state) -> Array:
+        """The (v [m/s], omega [rad/s]) command for a velocity-driven plant (`plant =
+        "kinematic"`): a function of the controller's own state only, so that the velocity it
+        sets is known before the measurement it is fed back through. A controller that only
+        gives torques leaves this out, and a scenario that puts it on a velocity plant is
+        refused."""
+        raise NotImplementedError(f"{type(self).__name__} gives no velocity command")
+
+    @classmethod
+    def gives_velocity_command(cls) -> bool:
+        return cls.velocity_command is not FollowerController.velocity_command

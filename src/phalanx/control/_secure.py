@@ -97,6 +97,11 @@ class SecureController(FollowerController):
         alpha2 = -(zeta1 / m.d) * sin_phi - (m.l / m.d) * zeta2 * cos_phi
         return VirtualControl(e1=e1, e2=e2, e3=e3, alpha=jnp.stack([alpha1, alpha2]))
 
+    def velocity_command(self, state: SecureState) -> Array:
+        """alpha_f: the filtered virtual control (10)-(11) that the torque loop (23) makes the
+        velocity track, so on a velocity plant e4 = 0 (a perfect inner loop)."""
+        return state.alpha_f
+
     def initial_state(self, m: Measurement, received: Array) -> SecureState:
         """theta_r(0) = theta_j(0), a_hat(0) = 0, W_hat(0) = 0, alpha_f(0) = alpha(0)."""
         a_hat = jnp.zeros(2)

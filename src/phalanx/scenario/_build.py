@@ -7,6 +7,7 @@ a scenario file.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -17,9 +18,14 @@ from .._disturbances import WHEELS, Disturbances, WheelDisturbance
 from .._signals import Signal, SignalSum, SmoothStep
 from ..formation._reference import FormationReference, ReferenceChange
 from ..network._attacks import FIELDS, LinkAttack, NetworkAttacks
-from ..robots._dynamics import RobotParams
 from ..robots._leader import VelocityProfile
-from ..sim._closed_loop import ClosedLoop, ControllerGroup, FleetState, initial_fleet_state
+from ..sim._closed_loop import (
+    ClosedLoop,
+    ControllerGroup,
+    FleetState,
+    PlantGroup,
+    initial_fleet_state,
+)
 from ..sim._simulate import Guards, SolverSettings
 from ._kinds import SignalTable
 from ._load import resolve
@@ -98,107 +104,154 @@ def _robot_params(scn: Scenario, robot) -> RobotParamsSpec:
     return scn.robot_params.model_copy(update=overrides)
 
 
-def _controller(spec):
-    """One follower's engine controller, built by its registered kind."""
-    kind = _registry.controllers.get(spec.kind)
-    assert kind is not None, spec.kind  # validated tables name registered kinds
-    return kind.build(spec)
+def _f64(values) -> jnp.ndarray:
+    return jnp.asarray(np.asarray(values, dtype=np.float64))
+
+
+class _Fleet(NamedTuple):
+    """Who is who: robot ids, the root, the followers (in slot order) and their leaders."""
+
+    ids: tuple[int, ...]  # robot id of each internal index
+    root: int  # internal index of the root leader
+    followers: tuple[int, ...]  # internal index of each follower slot
+    leaders: tuple[int, ...]  # internal index of each follower's leader
+    parent: dict[int, int]  # robot id -> its leader's robot id
+    slot: dict[int, int]  # robot id -> follower slot
+
+
+def _fleet(scn: Scenario) -> _Fleet:
+    ids = tuple(r.id for r in scn.robots)
+    index = {rid: k for k, rid in enumerate(ids)}
+    parent = scn.parent_of()
+    followers = tuple(k for k, rid in enumerate(ids) if rid in parent)
+    return _Fleet(
+        ids=ids,
+        root=index[scn.leader.robot],
+        followers=followers,
+        leaders=tuple(index[parent[ids[k]]] for k in followers),
+        parent=parent,
+        slot={ids[k]: s for s, k in enumerate(followers)},
+    )
+
+
+def _plant_groups(scn: Scenario, robots: list) -> tuple[PlantGroup, ...]:
+    """Each follower's body, built by its registered plant kind from its physical parameters;
+    bodies of equal structure stacked into one group."""
+    bodies = []
+    for robot in robots:
+        spec = scn.plant_for(robot.id)
+        kind = _registry.plants.get(spec.kind)
+        assert kind is not None, spec.kind  # validated tables name registered kinds
+        bodies.append(kind.build(spec, _robot_params(scn, robot)))
+    return tuple(PlantGroup(slots, plant) for slots, plant in stack_by_structure(bodies))
+
+
+def _controller_groups(scn: Scenario, robots: list) -> tuple[ControllerGroup, ...]:
+    """Each follower's controller, built by its registered kind; controllers of equal structure
+    stacked into one group."""
+    built = []
+    for robot in robots:
+        spec = scn.controller_for(robot.id)
+        kind = _registry.controllers.get(spec.kind)
+        assert kind is not None, spec.kind  # validated tables name registered kinds
+        built.append(kind.build(spec))
+    return tuple(
+        ControllerGroup(slots, controller) for slots, controller in stack_by_structure(built)
+    )
+
+
+def _edge_value(scn: Scenario, rid: int, key: str):
+    """A key of the edge into follower `rid`, or the formation-wide value."""
+    v = getattr(next(e for e in scn.formation.edges if e.follower == rid), key)
+    return getattr(scn.formation, key) if v is None else v
+
+
+def _reference(scn: Scenario, fleet: _Fleet) -> FormationReference:
+    """l_d, psi_d of every follower: constants plus the smooth transitions of the file."""
+    constants: dict[str, list[float]] = {"l_d": [], "psi_d": []}
+    changes = []
+    for slot_k, k in enumerate(fleet.followers):
+        for quantity, key in enumerate(("l_d", "psi_d")):
+            constant, steps = reference_parts(_edge_value(scn, fleet.ids[k], key))
+            constants[key].append(constant)
+            changes += [ReferenceChange(slot_k, quantity, step) for step in steps]
+    return FormationReference(
+        l_d=_f64(constants["l_d"]), psi_d=_f64(constants["psi_d"]), changes=tuple(changes)
+    )
+
+
+def _leader_motion(scn: Scenario) -> VelocityProfile:
+    t_final = scn.sim.t_final
+    return VelocityProfile(
+        v=SignalSum(tuple(build_signal(s, t_final) for s in scn.leader.v)),
+        omega=SignalSum(tuple(build_signal(s, t_final) for s in scn.leader.omega)),
+    )
+
+
+def _attacks(scn: Scenario, fleet: _Fleet) -> NetworkAttacks:
+    """Eq. (5) per link: an attack without a receiver is on every link of its transmitter."""
+    entries = []
+    for a in scn.attacks:
+        receivers = (
+            [a.receiver]
+            if a.receiver is not None
+            else [f for f, lead in fleet.parent.items() if lead == a.transmitter]
+        )
+        for rid in sorted(receivers):
+            signal = build_signal(a.signal, scn.sim.t_final)
+            entries.append(LinkAttack(fleet.slot[rid], FIELDS.index(a.field), signal))
+    return NetworkAttacks(tuple(entries), len(fleet.followers))
+
+
+def _disturbances(scn: Scenario, fleet: _Fleet, plants: tuple[PlantGroup, ...]) -> Disturbances:
+    """tau_d per wheel: a disturbance without `robots` acts on every follower with wheel
+    torques (a velocity plant has none)."""
+    torque = {s for g in plants if type(g.plant).input == "torque" for s in g.slots}
+    entries = []
+    for dspec in scn.disturbances:
+        targets = (
+            dspec.robots
+            if dspec.robots is not None
+            else [fleet.ids[k] for s, k in enumerate(fleet.followers) if s in torque]
+        )
+        for rid in targets:
+            signal = build_signal(dspec.signal, scn.sim.t_final)
+            entries.append(WheelDisturbance(fleet.slot[rid], WHEELS.index(dspec.wheel), signal))
+    return Disturbances(tuple(entries), len(fleet.followers))
 
 
 def build(scn: Scenario) -> BuiltScenario:
     """The engine objects of `resolve(scn)`: BuiltScenario.scenario is the resolved scenario."""
     scn = resolve(scn)
-    ids = tuple(r.id for r in scn.robots)
-    index = {rid: k for k, rid in enumerate(ids)}
-    parent = scn.parent_of()
-    root = index[scn.leader.robot]
-    followers = tuple(k for k, rid in enumerate(ids) if rid in parent)
-    slot = {ids[k]: s for s, k in enumerate(followers)}  # robot id -> follower slot
-    leaders = tuple(index[parent[ids[k]]] for k in followers)
-    edges = {e.follower: e for e in scn.formation.edges}
-    follower_robots = [scn.robots[k] for k in followers]
-
-    def stack(values) -> jnp.ndarray:
-        return jnp.asarray(np.asarray(values, dtype=np.float64))
-
-    params = [_robot_params(scn, r) for r in follower_robots]
-    robots = RobotParams(
-        **{k: stack([getattr(p, k) for p in params]) for k in RobotParams.__annotations__}
-    )
-    controllers = tuple(
-        ControllerGroup(slots=slots, controller=stacked)
-        for slots, stacked in stack_by_structure(
-            [_controller(scn.controller_for(r.id)) for r in follower_robots]
-        )
-    )
-
-    def edge_value(rid: int, key: str):
-        v = getattr(edges[rid], key)
-        return getattr(scn.formation, key) if v is None else v
-
-    constants: dict[str, list[float]] = {"l_d": [], "psi_d": []}
-    changes = []
-    for slot_k, k in enumerate(followers):
-        for quantity, key in enumerate(("l_d", "psi_d")):
-            constant, steps = reference_parts(edge_value(ids[k], key))
-            constants[key].append(constant)
-            changes += [ReferenceChange(slot_k, quantity, step) for step in steps]
-    reference = FormationReference(
-        l_d=stack(constants["l_d"]), psi_d=stack(constants["psi_d"]), changes=tuple(changes)
-    )
-    sensor_offset = stack([edge_value(ids[k], "sensor_offset") for k in followers])
-    t_final = scn.sim.t_final
-    motion = VelocityProfile(
-        v=SignalSum(tuple(build_signal(s, t_final) for s in scn.leader.v)),
-        omega=SignalSum(tuple(build_signal(s, t_final) for s in scn.leader.omega)),
-    )
-    attack_entries = []
-    for a in scn.attacks:
-        receivers = (
-            [a.receiver]
-            if a.receiver is not None
-            else [f for f, lead in parent.items() if lead == a.transmitter]
-        )
-        for rid in sorted(receivers):
-            attack_entries.append(
-                LinkAttack(slot[rid], FIELDS.index(a.field), build_signal(a.signal, t_final))
-            )
-    attacks = NetworkAttacks(tuple(attack_entries), len(followers))
-    dist_entries = []
-    for dspec in scn.disturbances:
-        targets = dspec.robots if dspec.robots is not None else [ids[k] for k in followers]
-        for rid in targets:
-            dist_entries.append(
-                WheelDisturbance(
-                    slot[rid], WHEELS.index(dspec.wheel), build_signal(dspec.signal, t_final)
-                )
-            )
-    disturbances = Disturbances(tuple(dist_entries), len(followers))
-
+    fleet = _fleet(scn)
+    robots = [scn.robots[k] for k in fleet.followers]
+    plants = _plant_groups(scn, robots)
     loop = ClosedLoop(
-        root=root,
-        followers=followers,
-        leaders=leaders,
-        robots=robots,
-        sensor_offset=sensor_offset,
-        reference=reference,
-        leader_motion=motion,
-        attacks=attacks,
-        disturbances=disturbances,
-        controllers=controllers,
+        root=fleet.root,
+        followers=fleet.followers,
+        leaders=fleet.leaders,
+        plants=plants,
+        sensor_offset=_f64(
+            [_edge_value(scn, fleet.ids[k], "sensor_offset") for k in fleet.followers]
+        ),
+        reference=_reference(scn, fleet),
+        leader_motion=_leader_motion(scn),
+        attacks=_attacks(scn, fleet),
+        disturbances=_disturbances(scn, fleet, plants),
+        controllers=_controller_groups(scn, robots),
     )
     y0 = initial_fleet_state(
         loop,
-        leader_pose=stack(scn.robots[root].pose),
-        poses=stack([r.pose for r in follower_robots]),
-        velocities=stack([r.velocity for r in follower_robots]),
+        leader_pose=_f64(scn.robots[fleet.root].pose),
+        poses=_f64([r.pose for r in robots]),
+        velocities=_f64([r.velocity for r in robots]),
     )
     sim = scn.sim
     return BuiltScenario(
         scenario=scn,
         loop=loop,
         y0=jax.block_until_ready(y0),
-        robot_ids=ids,
+        robot_ids=fleet.ids,
         t_final=sim.t_final,
         sample_rate=sim.sample_rate,
         settings=SolverSettings(

@@ -26,7 +26,9 @@ from pydantic import (
 from .. import _registry
 from ..robots._leader import initial_heading, waypoint_problems
 from ._controllers import SecureSpec, merge_table
-from ._kinds import ControllerTable, SignalTable
+from ._kinds import ControllerTable, PlantTable, SignalTable
+from ._plants import KinematicPlantSpec, TorquePlantSpec
+from ._problems import ScenarioConsistencyError, problems_from
 from ._types import Angle, Finite, NonNegative, Positive, Strict
 
 SignalSpec = SerializeAsAny[SignalTable]  # any registered signal kind (scenario/_signal_kinds.py)
@@ -173,6 +175,11 @@ RobotParamsOverride = create_model(
 )
 
 
+def _plant_shorthand(value):
+    """`plant = "kinematic"` is `plant = { kind = "kinematic" }`."""
+    return {"kind": value} if isinstance(value, str) else value
+
+
 class RobotSpec(Strict):
     id: Annotated[int, Field(ge=0)]
     pose: Annotated[list[Angle], Field(min_length=3, max_length=3)]
@@ -183,6 +190,11 @@ class RobotSpec(Strict):
     # a table of controller keys merged into the scenario-wide [controller] (a different `kind`
     # replaces it); validated with the rest of the scenario
     controller: dict[str, Any] = Field(default_factory=dict)
+    # the robot's body, merged into the scenario-wide [plant] likewise ("kinematic" = a table
+    # with that kind only)
+    plant: Annotated[dict[str, Any], BeforeValidator(_plant_shorthand)] = Field(
+        default_factory=dict
+    )
 
 
 # ---------------------------------------------------------------------------- leader motion
@@ -328,6 +340,20 @@ class SimSpec(Strict):
     max_position: Positive = 1e5
 
 
+def _plant_input(plant: PlantTable | None) -> str | None:
+    """ "torque" or "velocity": what the plant kind's implementation takes."""
+    kind = _registry.plants.get(plant.kind) if plant is not None else None
+    return kind.implementation.input if kind is not None else None
+
+
+def _torque_by_default(value):
+    """A [plant] table without `kind` is the paper's torque-level robot; a name is its kind."""
+    value = _plant_shorthand(value)
+    if isinstance(value, dict) and "kind" not in value:
+        return {"kind": "torque", **value}
+    return value
+
+
 def _secure_by_default(value):
     """A [controller] table without `kind` is the paper's secure controller."""
     if isinstance(value, dict) and "kind" not in value:
@@ -346,6 +372,9 @@ class Scenario(Strict):
     controller: Annotated[SerializeAsAny[ControllerTable], BeforeValidator(_secure_by_default)] = (
         Field(default_factory=SecureSpec)
     )
+    plant: Annotated[SerializeAsAny[PlantTable], BeforeValidator(_torque_by_default)] = Field(
+        default_factory=TorquePlantSpec
+    )
     robots: list[RobotSpec] = Field(min_length=2)
     leader: LeaderSpec
     formation: FormationSpec
@@ -354,16 +383,37 @@ class Scenario(Strict):
 
     @model_validator(mode="after")
     def _consistent(self):
-        problems: list[tuple[str, str]] = []
-        ids = [r.id for r in self.robots]
-        seen: set[int] = set()
-        for k, rid in enumerate(ids):
-            if rid in seen:
-                problems.append((f"robots[{k}].id", f"duplicate robot id {rid}"))
-            seen.add(rid)
-        known = set(ids)
-        if self.leader.robot not in known:
+        """Cross-field checks, every problem reported at once (with its key path)."""
+        parent, tree_problems = self._formation_tree()
+        problems = [
+            *self._id_problems(),
+            *tree_problems,
+            *self._attack_problems(parent),
+            *self._disturbance_problems(parent),
+            *self._override_problems(),
+            *self._plant_problems(parent),
+            *self._leader_start_problems(index=[r.id for r in self.robots]),
+            *self._step_size_problems(),
+        ]
+        if problems:
+            raise ScenarioConsistencyError(problems)
+        return self
+
+    def _id_problems(self) -> list[tuple[str, str]]:
+        problems, seen = [], set()
+        for k, robot in enumerate(self.robots):
+            if robot.id in seen:
+                problems.append((f"robots[{k}].id", f"duplicate robot id {robot.id}"))
+            seen.add(robot.id)
+        if self.leader.robot not in seen:
             problems.append(("leader.robot", f"unknown robot id {self.leader.robot}"))
+        return problems
+
+    def _formation_tree(self) -> tuple[dict[int, int], list[tuple[str, str]]]:
+        """(each follower's leader, the problems of the edges): every robot but the root leader
+        follows exactly one robot, and the edges form a tree (no cycle)."""
+        known = {r.id for r in self.robots}
+        problems: list[tuple[str, str]] = []
         parent: dict[int, int] = {}
         for k, e in enumerate(self.formation.edges):
             for end in ("leader", "follower"):
@@ -387,9 +437,9 @@ class Scenario(Strict):
             problems.append(
                 ("leader.robot", f"the root leader {self.leader.robot} cannot also be a follower")
             )
-        for rid in ids:
-            if rid != self.leader.robot and rid not in parent and rid in known:
-                problems.append(("formation.edges", f"robot {rid} has no leader"))
+        for robot in self.robots:
+            if robot.id != self.leader.robot and robot.id not in parent:
+                problems.append(("formation.edges", f"robot {robot.id} has no leader"))
         for rid in parent:  # cycles
             node, path = rid, []
             while node in parent and node not in path:
@@ -399,7 +449,13 @@ class Scenario(Strict):
                 cycle = " -> ".join(str(n) for n in [*path[path.index(node) :], node])
                 problems.append(("formation.edges", f"cycle {cycle}"))
                 break
+        return parent, problems
+
+    def _attack_problems(self, parent: dict[int, int]) -> list[tuple[str, str]]:
+        """Every attack sits on a link of the formation (transmitter -> receiver)."""
+        known = {r.id for r in self.robots}
         links = set(parent.items())  # (follower, leader)
+        problems = []
         for k, a in enumerate(self.attacks):
             if a.transmitter not in known:
                 problems.append((f"attacks[{k}].transmitter", f"unknown robot id {a.transmitter}"))
@@ -412,23 +468,85 @@ class Scenario(Strict):
                 problems.append(
                     (f"attacks[{k}]", f"no link {a.transmitter} -> {a.receiver} in the formation")
                 )
+        return problems
+
+    def _disturbance_problems(self, parent: dict[int, int]) -> list[tuple[str, str]]:
+        """A disturbance names followers with wheel torques (a velocity plant takes none)."""
+        problems = []
         for k, dspec in enumerate(self.disturbances):
             for rid in dspec.robots or []:
                 if rid not in parent:
                     problems.append((f"disturbances[{k}].robots", f"robot {rid} is not a follower"))
+                elif _plant_input(self._plant_or_none(rid)) == "velocity":
+                    problems.append(
+                        (
+                            f"disturbances[{k}].robots",
+                            f"robot {rid} has a velocity-driven plant "
+                            f"({self.plant_for(rid).kind!r}): no wheel torque acts on it",
+                        )
+                    )
+        return problems
+
+    def _override_problems(self) -> list[tuple[str, str]]:
+        """A robot's own controller and plant tables, merged into the scenario-wide ones."""
+        problems = []
         for k, robot in enumerate(self.robots):
-            if robot.controller:
+            for what, merged in (("controller", self.controller_for), ("plant", self.plant_for)):
+                if not getattr(robot, what):
+                    continue
                 try:
-                    self.controller_for(robot.id)
+                    merged(robot.id)
                 except pydantic.ValidationError as exc:
-                    for err in exc.errors(include_url=False):
-                        loc = _display_loc(err["loc"])
-                        problems.append((f"robots[{k}].controller{loc}", _message(err)))
-        problems += self._leader_start_problems(index=ids)
-        problems += self._step_size_problems()
-        if problems:
-            raise ScenarioConsistencyError(problems)
-        return self
+                    root = ControllerTable if what == "controller" else PlantTable
+                    for p in problems_from(exc, root):
+                        sep = "" if not p.path or p.path.startswith("[") else "."
+                        problems.append((f"robots[{k}].{what}{sep}{p.path}", p.message))
+        return problems
+
+    def _plant_problems(self, parent: dict[int, int]) -> list[tuple[str, str]]:
+        """The root leader is a kinematic unicycle driven by its velocity profile; a follower on
+        a velocity plant needs a controller that gives a velocity command, and has no velocity
+        of its own to start from."""
+        problems = []
+        for k, robot in enumerate(self.robots):
+            plant = self._plant_or_none(robot.id)
+            if plant is None:
+                continue  # reported as an override problem
+            if robot.id == self.leader.robot:
+                if robot.plant and plant.kind != "kinematic":
+                    problems.append(
+                        (
+                            f"robots[{k}].plant",
+                            "the root leader moves with leader.v and leader.omega (a kinematic "
+                            f"unicycle): its plant cannot be {plant.kind!r}",
+                        )
+                    )
+                continue
+            if robot.id not in parent or _plant_input(plant) != "velocity":
+                continue
+            try:
+                spec = self.controller_for(robot.id)
+            except pydantic.ValidationError:
+                continue  # reported as an override problem
+            kind = _registry.controllers.get(spec.kind)
+            if kind is not None and not kind.implementation.gives_velocity_command():
+                problems.append(
+                    (
+                        f"robots[{k}].plant",
+                        f"the plant {plant.kind!r} is driven by a velocity command, and the "
+                        f"controller {spec.kind!r} gives torques only "
+                        "(FollowerController.velocity_command)",
+                    )
+                )
+            if any(v != 0.0 for v in robot.velocity):
+                problems.append(
+                    (
+                        f"robots[{k}].velocity",
+                        f"the plant {plant.kind!r} has no velocity of its own (it moves with its "
+                        "controller's command): leave velocity out",
+                    )
+                )
+        return problems
 
     def _leader_start_problems(self, index: list[int]) -> list[tuple[str, str]]:
         """A waypoint path is open loop (eq. 2 integrates it from the leader's initial pose), so
@@ -482,35 +600,24 @@ class Scenario(Strict):
         robot = next(r for r in self.robots if r.id == robot_id)
         return merge_table(ControllerTable, self.controller, robot.controller)
 
+    def plant_for(self, robot_id: int) -> PlantTable:
+        """The plant of one robot: [plant] merged with the robot's own `plant`; the root leader
+        is the kinematic unicycle unless it names its own."""
+        robot = next(r for r in self.robots if r.id == robot_id)
+        if robot_id == self.leader.robot and not robot.plant:
+            return KinematicPlantSpec()
+        return merge_table(PlantTable, self.plant, robot.plant)
+
+    def _plant_or_none(self, robot_id: int) -> PlantTable | None:
+        """The robot's plant, None if the robot or its plant table is invalid (reported by
+        their own checks)."""
+        if all(r.id != robot_id for r in self.robots):
+            return None
+        try:
+            return self.plant_for(robot_id)
+        except pydantic.ValidationError:
+            return None
+
     # convenience views used by the builder
     def parent_of(self) -> dict[int, int]:
         return {e.follower: e.leader for e in self.formation.edges}
-
-
-def _display_loc(loc) -> str:
-    """pydantic loc inside a controller table -> '.key[0].sub' (union tags dropped)."""
-    out = ""
-    for part in loc:
-        if isinstance(part, int):
-            out += f"[{part}]"
-        elif part not in _registry.controllers.tables():
-            out += f".{part}"
-    return out
-
-
-def _message(err) -> str:
-    if err["type"] == "extra_forbidden":
-        return f"unknown key {err['loc'][-1]!r}"
-    msg = err["msg"].removeprefix("Value error, ")
-    if err["type"] == "missing":
-        return "required key is missing"
-    given = err.get("input")
-    return msg if isinstance(given, dict | list) else f"{msg} (got {given!r})"
-
-
-class ScenarioConsistencyError(ValueError):
-    """Cross-field problems, each with its key path."""
-
-    def __init__(self, problems: list[tuple[str, str]]):
-        self.problems = problems
-        super().__init__("; ".join(f"{k}: {m}" for k, m in problems))

@@ -1,10 +1,13 @@
-"""One vector field for the whole fleet: the plant (eqs. 2, 3), the network (eq. 5) and every
-follower's controller (eqs. 7-24), with all controller states integrated alongside the plant.
+"""One vector field for the whole fleet: the robots' bodies (the Plant seam, eqs. 2-3 for the
+paper's robot), the network (eq. 5) and every follower's controller (eqs. 7-24), with all
+controller states integrated alongside the plants.
 
-Data layout: robots are indexed 0..N-1; the root leader is kinematic (its velocity is
-prescribed), every other robot is a follower with torque dynamics. Per-follower arrays have a
-leading axis in ascending robot-index order (`ClosedLoop.followers`); each controller group is
-vmapped over its followers.
+Data layout: robots are indexed 0..N-1; the root leader is a kinematic unicycle driven by its
+prescribed velocity profile, every other robot is a follower. Per-follower arrays have a leading
+axis in ascending robot-index order (`ClosedLoop.followers`, "slots"). Followers are grouped
+twice, by plant and by controller (objects of equal structure stacked, plants/ and control/),
+and each group is vmapped over its followers; a group that covers every follower in order needs
+no gather or scatter.
 """
 
 from __future__ import annotations
@@ -23,17 +26,17 @@ from ..formation._geometry import pair_geometry, wrap_angle
 from ..formation._reference import FormationReference
 from ..network._attacks import NetworkAttacks
 from ..network._attacks import received as received_data
-from ..robots._dynamics import RobotParams, velocity_derivative
+from ..plants._base import Plant
+from ..robots._dynamics import RobotParams
 from ..robots._kinematics import unicycle_rates
 from ..robots._leader import VelocityProfile
 
 
 class FleetState(eqx.Module):
-    """Everything that evolves. F = number of followers."""
+    """Everything that evolves."""
 
     leader_pose: Array  # (3,) the root leader's (x, y, theta)
-    pose: Array  # (F, 3)
-    velocity: Array  # (F, 2) (v, omega)
+    plants: tuple  # one state pytree per PlantGroup, leaves with a leading group axis
     ctrl: tuple  # one state pytree per ControllerGroup, leaves with a leading group axis
 
 
@@ -70,6 +73,13 @@ class ControllerGroup(eqx.Module):
     controller: FollowerController  # leaves with a leading axis of len(slots)
 
 
+class PlantGroup(eqx.Module):
+    """Followers with the same kind of body, integrated together under vmap."""
+
+    slots: tuple[int, ...] = eqx.field(static=True)
+    plant: Plant  # leaves with a leading axis of len(slots)
+
+
 class _Evaluation(NamedTuple):
     derivative: FleetState
     record: Record
@@ -81,7 +91,7 @@ class ClosedLoop(eqx.Module):
     root: int = eqx.field(static=True)
     followers: tuple[int, ...] = eqx.field(static=True)
     leaders: tuple[int, ...] = eqx.field(static=True)  # leader index of each follower
-    robots: RobotParams  # leaves (F,)
+    plants: tuple[PlantGroup, ...]  # together they cover every follower slot once
     sensor_offset: Array  # (F,)
     reference: FormationReference
     leader_motion: VelocityProfile
@@ -114,25 +124,107 @@ class ClosedLoop(eqx.Module):
         order = np.argsort(np.array([self.root, *self.followers]))
         return stacked if np.all(order == np.arange(self.n_robots)) else stacked[order]
 
-    def _measure(self, t: Array, y: FleetState):
+    # ----------------------------------------------------------- per-follower views of groups
+    def _whole(self, slots: tuple[int, ...]) -> bool:
+        return slots == tuple(range(len(self.followers)))
+
+    def _scatter(self, parts: list[tuple[tuple[int, ...], Array]], fill=jnp.nan) -> Array:
+        """(F, ...) from per-group values (slots, (len(slots), ...)); `fill` where no group is."""
+        if len(parts) == 1 and self._whole(parts[0][0]):
+            return parts[0][1]
+        first = parts[0][1]
+        out = jnp.full((len(self.followers), *first.shape[1:]), fill, first.dtype)
+        for slots, values in parts:
+            out = out.at[np.array(slots)].set(values)
+        return out
+
+    def _pick(self, slots: tuple[int, ...], tree):
+        """The rows of `slots` of every (F, ...) leaf of `tree`."""
+        if self._whole(slots):
+            return tree
+        idx = np.array(slots)
+        return jax.tree.map(lambda a: a[idx], tree)
+
+    def follower_poses(self, y: FleetState) -> Array:
+        """(F, 3) every follower's (x, y, theta), from its plant."""
+        return self._scatter(
+            [
+                (g.slots, jax.vmap(type(g.plant).pose)(g.plant, state))
+                for g, state in zip(self.plants, y.plants, strict=True)
+            ]
+        )
+
+    def _velocity_commands(self, ctrl: tuple) -> Array | None:
+        """(F, 2) the velocity commands of the followers on velocity plants (NaN elsewhere);
+        None if no follower has a velocity plant."""
+        wanted = {s for g in self.plants if type(g.plant).input == "velocity" for s in g.slots}
+        if not wanted:
+            return None
+        parts = []
+        for g, state in zip(self.controllers, ctrl, strict=True):
+            if wanted & set(g.slots):
+                cmd = jax.vmap(type(g.controller).velocity_command)(g.controller, state)
+                parts.append((g.slots, cmd))
+        return self._scatter(parts)
+
+    def follower_velocities(self, y: FleetState, initial: Array | None = None) -> Array:
+        """(F, 2) every follower's (v, omega): a torque plant's from its state, a velocity
+        plant's is its controller's command (`initial` at t = 0, before the controllers have
+        a state)."""
+        commands = initial if initial is not None else self._velocity_commands(y.ctrl)
+        parts = []
+        for g, state in zip(self.plants, y.plants, strict=True):
+            if type(g.plant).input == "velocity":
+                cmd = self._pick(g.slots, commands)
+                parts.append((g.slots, jax.vmap(type(g.plant).velocity)(g.plant, state, cmd)))
+            else:
+                parts.append((g.slots, jax.vmap(lambda p, s: p.velocity(s, None))(g.plant, state)))
+        return self._scatter(parts)
+
+    def torque_input(self) -> np.ndarray:
+        """(F,) bool: the follower's plant takes wheel torques."""
+        mask = np.zeros(len(self.followers), bool)
+        for g in self.plants:
+            mask[np.array(g.slots)] = type(g.plant).input == "torque"
+        return mask
+
+    def true_params(self) -> RobotParams:
+        """(F,) each follower's true physical parameters for the simulator's oracle: its torque
+        plant's (NaN for a body without them)."""
+        groups = [(g.slots, g.plant.params) for g in self.plants if hasattr(g.plant, "params")]
+        if len(groups) == 1 and self._whole(groups[0][0]):
+            return groups[0][1]
+        names = RobotParams.__annotations__
+        if not groups:
+            return RobotParams(**{k: jnp.full(len(self.followers), jnp.nan) for k in names})
+        return RobotParams(
+            **{k: self._scatter([(s, getattr(p, k)) for s, p in groups]) for k in names}
+        )
+
+    # ----------------------------------------------------------------- one evaluation
+    def _measure(self, t: Array, y: FleetState, initial_velocity: Array | None = None):
         leader_vel = self.leader_motion(t)
+        pose = self.follower_poses(y)
+        velocity = self.follower_velocities(y, initial_velocity)
         rows = self._stacked_rows()
-        lead_pose = jnp.concatenate([y.leader_pose[None], y.pose])[rows]
-        lead_vel = jnp.concatenate([leader_vel[None], y.velocity])[rows]
-        poses = self._all(y.leader_pose, y.pose)
-        velocities = self._all(leader_vel, y.velocity)
-        geom = pair_geometry(lead_pose, y.pose, self.sensor_offset)
+        lead_pose = jnp.concatenate([y.leader_pose[None], pose])[rows]
+        lead_vel = jnp.concatenate([leader_vel[None], velocity])[rows]
+        poses = self._all(y.leader_pose, pose)
+        velocities = self._all(leader_vel, velocity)
+        geom = pair_geometry(lead_pose, pose, self.sensor_offset)
         transmitted = jnp.concatenate([lead_pose[:, 2:3], lead_vel], axis=-1)
         attack = self.attacks(t)
         received = received_data(transmitted, attack)  # eq. (5)
         ref, ref_dot = self.reference(t)
         n_f = len(self.followers)
-        oracle = Oracle(params=self.robots, tau_d=self.disturbances(t), transmitted=transmitted)
+        oracle = Oracle(
+            params=self.true_params(), tau_d=self.disturbances(t), transmitted=transmitted
+        )
         m = Measurement(
             l=geom.l,
             phi=geom.phi,
-            theta=y.pose[:, 2],
-            velocity=y.velocity,
+            theta=pose[:, 2],
+            velocity=velocity,
             d=self.sensor_offset,
             l_d=ref[:, 0],
             psi_d=ref[:, 1],
@@ -143,51 +235,59 @@ class ClosedLoop(eqx.Module):
         )
         return leader_vel, poses, velocities, geom, attack, received, m
 
-    def initial_controller_state(self, y: FleetState) -> tuple:
+    def initial_controller_state(self, y: FleetState, initial_velocity: Array) -> tuple:
         """Controller states at t = 0 from the robots' initial poses and velocities."""
-        *_, received, m = self._measure(jnp.asarray(0.0), y)
+        *_, received, m = self._measure(jnp.asarray(0.0), y, initial_velocity)
         states = []
         for g in self.controllers:
-            idx = np.array(g.slots)
-            pick = jax.tree.map(lambda a, idx=idx: a[idx], (m, received))
+            pick = self._pick(g.slots, (m, received))
             states.append(jax.vmap(type(g.controller).initial_state)(g.controller, *pick))
         return tuple(states)
 
     def _control(self, y: FleetState, m: Measurement, received: Array):
         """Every group's torques, state derivatives and signals, scattered to follower slots."""
-        tau = jnp.zeros((len(self.followers), 2))
-        signals, dots = None, []
+        taus, dots, signals = [], [], []
         for g, state in zip(self.controllers, y.ctrl, strict=True):
             call = jax.vmap(type(g.controller).__call__)
-            if g.slots == tuple(range(len(self.followers))):  # one group: no gather/scatter
-                tau, dot_g, signals = call(g.controller, state, m, received)
-                dots.append(dot_g)
-                continue
-            idx = np.array(g.slots)
-            m_g, rec_g = jax.tree.map(lambda a, idx=idx: a[idx], (m, received))
-            tau_g, dot_g, sig_g = call(g.controller, state, m_g, rec_g)
-            tau = tau.at[idx].set(tau_g)
+            tau_g, dot_g, sig_g = call(g.controller, state, *self._pick(g.slots, (m, received)))
+            taus.append((g.slots, tau_g))
             dots.append(dot_g)
-            if signals is None:
-                signals = jax.tree.map(
-                    lambda a: jnp.full((len(self.followers), *a.shape[1:]), jnp.nan, a.dtype),
-                    sig_g,
-                )
-            signals = jax.tree.map(
-                lambda full, part, idx=idx: full.at[idx].set(part), signals, sig_g
+            signals.append((g.slots, sig_g))
+        tau = self._scatter(taus)
+        if len(signals) == 1 and self._whole(signals[0][0]):
+            sig = signals[0][1]
+        else:
+            sig = jax.tree.map(
+                lambda *parts: self._scatter(
+                    list(zip([s for s, _ in signals], parts, strict=True))
+                ),
+                *[p for _, p in signals],
             )
-        return tau, tuple(dots), signals
+        return tau, tuple(dots), sig
+
+    def _plant_rates(self, y: FleetState, tau: Array, tau_d: Array) -> tuple:
+        """Each plant group's state derivative under its command: torques or velocities."""
+        commands = self._velocity_commands(y.ctrl)
+        rates = []
+        for g, state in zip(self.plants, y.plants, strict=True):
+            cmd = self._pick(g.slots, commands if type(g.plant).input == "velocity" else tau)
+            dist = self._pick(g.slots, tau_d)
+            rates.append(jax.vmap(type(g.plant).rates)(g.plant, state, cmd, dist))
+        return tuple(rates)
 
     def evaluate(self, t: Array, y: FleetState) -> _Evaluation:
         leader_vel, poses, velocities, geom, attack, received, m = self._measure(t, y)
         tau, ctrl_dot, sig = self._control(y, m, received)
         tau_d = self.disturbances(t)
         derivative = FleetState(
-            leader_pose=unicycle_rates(y.leader_pose, leader_vel),
-            pose=unicycle_rates(y.pose, y.velocity),
-            velocity=velocity_derivative(self.robots, y.velocity, tau, tau_d),
+            leader_pose=unicycle_rates(y.leader_pose, leader_vel),  # eq. (2), prescribed
+            plants=self._plant_rates(y, tau, tau_d),
             ctrl=ctrl_dot,
         )
+        torque_input = self.torque_input()
+        if not torque_input.all():  # no torque acts on a velocity plant: record none
+            tau = jnp.where(torque_input[:, None], tau, jnp.nan)
+            tau_d = jnp.where(torque_input[:, None], tau_d, jnp.nan)
         ref_psi = m.psi_d
         record = Record(
             pose=poses,
@@ -222,6 +322,11 @@ class ClosedLoop(eqx.Module):
 
 
 def initial_fleet_state(loop: ClosedLoop, leader_pose: Array, poses: Array, velocities: Array):
-    """FleetState at t = 0 with each controller's own initialisation (alpha_f(0) = alpha(0))."""
-    y = FleetState(leader_pose=leader_pose, pose=poses, velocity=velocities, ctrl=())
-    return FleetState(leader_pose, poses, velocities, loop.initial_controller_state(y))
+    """FleetState at t = 0: each plant's state from the initial poses and velocities, then each
+    controller's own initialisation (alpha_f(0) = alpha(0))."""
+    plants = tuple(
+        jax.vmap(type(g.plant).initial_state)(g.plant, *loop._pick(g.slots, (poses, velocities)))
+        for g in loop.plants
+    )
+    y = FleetState(leader_pose=leader_pose, plants=plants, ctrl=())
+    return FleetState(leader_pose, plants, loop.initial_controller_state(y, velocities))

@@ -79,13 +79,14 @@ class Trajectory(NamedTuple):
 
 def _guard_violations(loop: ClosedLoop, y: FleetState, guards: Guards):
     """Boolean arrays per guard (True = violated)."""
-    lead_poses = jnp.concatenate([y.leader_pose[None], y.pose])[loop._stacked_rows()]
-    geom = pair_geometry(lead_poses, y.pose, loop.sensor_offset)
+    pose, velocity = loop.follower_poses(y), loop.follower_velocities(y)
+    lead_poses = jnp.concatenate([y.leader_pose[None], pose])[loop._stacked_rows()]
+    geom = pair_geometry(lead_poses, pose, loop.sensor_offset)
     finite = jnp.stack([jnp.all(jnp.isfinite(leaf)) for leaf in jax.tree.leaves(y)])
     return {
         "distance": geom.l < guards.min_distance,
-        "speed": jnp.any(jnp.abs(y.velocity) > guards.max_speed, axis=-1),
-        "position": jnp.any(jnp.abs(y.pose[:, :2]) > guards.max_position, axis=-1),
+        "speed": jnp.any(jnp.abs(velocity) > guards.max_speed, axis=-1),
+        "position": jnp.any(jnp.abs(pose[:, :2]) > guards.max_position, axis=-1),
         "finite": ~finite,
     }
 
@@ -313,9 +314,8 @@ def _result_text(code: int) -> str:
 def _first_nonfinite_robot(loop: ClosedLoop, y: FleetState) -> int | None:
     n_f = len(loop.followers)
     bad = np.zeros(n_f, bool)
-    for leaf in (y.pose, y.velocity):
-        bad |= np.asarray(~jnp.isfinite(leaf)).reshape(n_f, -1).any(axis=1)
-    for group, state in zip(loop.controllers, y.ctrl, strict=True):
+    groups = [*zip(loop.plants, y.plants, strict=True), *zip(loop.controllers, y.ctrl, strict=True)]
+    for group, state in groups:
         for leaf in jax.tree.leaves(state):
             rows = np.asarray(~jnp.isfinite(leaf)).reshape(len(group.slots), -1).any(axis=1)
             bad[np.array(group.slots)] |= rows

@@ -39,6 +39,10 @@ class ExactModelController(FollowerController):
             raise ValueError("the exact-model controller needs Measurement.oracle (simulation)")
         return m.oracle.transmitted
 
+    def velocity_command(self, state: FilteredVelocityState) -> Array:
+        """v_f, the filtered velocity reference the computed-torque loop tracks."""
+        return state.v_f
+
     def initial_state(self, m: Measurement, received: Array) -> FilteredVelocityState:
         g = self.gains
         return FilteredVelocityState(

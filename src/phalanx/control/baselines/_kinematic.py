@@ -45,6 +45,10 @@ class KinematicController(FollowerController):
     gains: KinematicGains
     nominal: NominalModel
 
+    def velocity_command(self, state: FilteredVelocityState) -> Array:
+        """v_f, the filtered velocity reference the computed-torque loop tracks."""
+        return state.v_f
+
     def initial_state(self, m: Measurement, received: Array) -> FilteredVelocityState:
         g = self.gains
         return FilteredVelocityState(

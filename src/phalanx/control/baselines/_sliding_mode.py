@@ -69,6 +69,10 @@ class SlidingModeController(FollowerController):
         extra2 = (g.rho_v / m.l + g.rho_w) * sat(e2 / g.phi_e)
         return lpsi_velocity(m, received, g.k1, g.k2, extra1, extra2, g.v_max, g.w_max)
 
+    def velocity_command(self, state: FilteredVelocityState) -> Array:
+        """v_f, the filtered velocity reference the computed-torque loop tracks."""
+        return state.v_f
+
     def initial_state(self, m: Measurement, received: Array) -> FilteredVelocityState:
         return FilteredVelocityState(v_f=self._reference(m, received).v_ref)
 

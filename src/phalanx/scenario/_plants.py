@@ -1,0 +1,56 @@
+"""phalanx's own plant kinds (the robot bodies a scenario chooses with `plant = "..."`), how each
+is built from its options and the robot's physical parameters (`robot_params`, `params`), and
+their registration (phalanx/_registry.py), where a user's own kinds join them."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+
+from .. import _registry
+from ..plants._kinematic import KinematicUnicycle
+from ..plants._torque import TorqueUnicycle
+from ..robots._dynamics import RobotParams
+from ._kinds import PlantTable
+from ._types import Positive
+
+
+class TorquePlantSpec(PlantTable):
+    """The paper's robot: eqs. (2)-(3) with the robot's physical parameters (the default)."""
+
+    kind: Literal["torque"] = "torque"
+
+
+class KinematicPlantSpec(PlantTable):
+    """The kinematic unicycle, eq. (2): the robot moves with its controller's velocity command
+    within its speed limits (no dynamics, no torque, no torque disturbance).
+
+    Defaults v_max = 2 m/s, w_max = 4 rad/s: the speeds the paper's followers reach on the
+    torque plant in the first 2 s of paper-sine (2-4 m/s, 1-7 rad/s), and the saturation of the
+    kinematic baseline's command (scenario/_controllers.py)."""
+
+    kind: Literal["kinematic"] = "kinematic"
+    v_max: Positive = 2.0
+    w_max: Positive = 4.0
+
+
+def build_torque(spec: TorquePlantSpec, body) -> TorqueUnicycle:
+    """`body`: the robot's physical parameters (scenario `robot_params` with its `params`)."""
+    return TorqueUnicycle(
+        RobotParams(
+            **{k: np.asarray(getattr(body, k), np.float64) for k in RobotParams.__annotations__}
+        )
+    )
+
+
+def build_kinematic(spec: KinematicPlantSpec, body) -> KinematicUnicycle:
+    return KinematicUnicycle(
+        v_max=np.asarray(spec.v_max, np.float64), w_max=np.asarray(spec.w_max, np.float64)
+    )
+
+
+_registry.plants.register("torque", TorqueUnicycle, TorquePlantSpec, build_torque, "phalanx")
+_registry.plants.register(
+    "kinematic", KinematicUnicycle, KinematicPlantSpec, build_kinematic, "phalanx"
+)
