@@ -18,6 +18,10 @@ from phalanx._config import set_process_defaults
 
 set_process_defaults()  # the XLA flags and EQX_ON_ERROR of the phalanx command
 
+import jax
+
+jax.config.update("jax_enable_x64", True)  # the engine's float64, for the internals used here
+
 import numpy as np
 
 import phalanx  # noqa: F401
@@ -44,10 +48,10 @@ def make_builts(n: int, t_final: float, seed: int = 0):
 
 
 def run_loop(builts):
-    from phalanx.sim._simulate import simulate
+    from phalanx.sim._simulate import integrate
 
     for b in builts:
-        simulate(b.loop, b.y0, b.t_final, b.sample_rate, b.settings, b.guards)
+        integrate(b.loop, b.y0, b.t_final, b.sample_rate, b.settings, b.guards)
 
 
 def run_batches(builts, width):

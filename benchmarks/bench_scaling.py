@@ -24,6 +24,10 @@ from phalanx._config import set_process_defaults
 
 set_process_defaults()  # the XLA flags and EQX_ON_ERROR of the phalanx command
 
+import jax
+
+jax.config.update("jax_enable_x64", True)  # the engine's float64, for the internals used here
+
 import phalanx  # noqa: F401
 
 
@@ -76,7 +80,7 @@ def main() -> None:
     args = ap.parse_args()
     from phalanx.scenario._build import build
     from phalanx.scenario._load import validate_scenario
-    from phalanx.sim._simulate import simulate
+    from phalanx.sim._simulate import integrate
 
     print(f"two-level tree, t_final = {args.t_final} s, tsit5 rtol 1e-6 atol 1e-8, 10 Hz output")
     for n in [int(s) for s in args.sizes.split(",") if s]:
@@ -84,10 +88,10 @@ def main() -> None:
         b = build(scn)
         run = (b.loop, b.y0, b.t_final, b.sample_rate, b.settings, b.guards)
         t = time.perf_counter()
-        simulate(*run)
+        integrate(*run)
         first = time.perf_counter() - t
         t = time.perf_counter()
-        traj = simulate(*run)
+        traj = integrate(*run)
         dt = time.perf_counter() - t
         status = "ok" if traj.failure is None else traj.failure.message(b.robot_ids)
         print(

@@ -22,10 +22,13 @@ from phalanx._config import set_process_defaults
 
 set_process_defaults()  # the XLA flags and EQX_ON_ERROR of the phalanx command
 
+
+jax.config.update("jax_enable_x64", True)  # the engine's float64, for the internals used here
+
 import phalanx
 from phalanx.scenario._build import build
 from phalanx.scenario._load import load_scenario
-from phalanx.sim._simulate import simulate
+from phalanx.sim._simulate import integrate
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from reference.closed_loop_numpy import simulate_reference
@@ -35,7 +38,7 @@ from _floor import step_floor
 
 
 def engine_run(built, horizon: float):
-    return simulate(built.loop, built.y0, horizon, 100.0, built.settings, built.guards)
+    return integrate(built.loop, built.y0, horizon, 100.0, built.settings, built.guards)
 
 
 def main() -> None:

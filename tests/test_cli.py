@@ -17,7 +17,6 @@ import pytest
 import typer
 from typer.testing import CliRunner
 
-import phalanx._config  # noqa: F401  (float64 for JAX)
 from phalanx.cli._commands import app
 from phalanx.io._results import load
 from phalanx.scenario._load import bundled_dir, load_scenario, validate_scenario

@@ -11,7 +11,8 @@ from typer.testing import CliRunner
 from phalanx.cli._commands import app
 from phalanx.io._results import load
 from phalanx.scenario._load import load_scenario
-from phalanx.sweep._compare import controller_overrides
+from phalanx.sweep._compare import controller_plan
+from phalanx.sweep._spec import run_scenario
 
 HORIZON = ["--set", "sim.t_final=30", "--set", "sim.sample_rate=20"]
 
@@ -70,12 +71,15 @@ def test_attack_compensation_earns_its_keep(compared):
     assert sec.a_hat_v_ratio > 1.0  # the estimate overshoots the true bound (docs/findings.md)
 
 
-def test_controller_overrides_clear_per_robot_tables():
+def test_the_comparison_is_a_one_axis_sweep_that_clears_per_robot_tables():
     scn = load_scenario("paper-sine", ["robots[3].controller={k1=7.0}"])
-    ov = controller_overrides(scn, "kinematic")
-    assert ov == ['controller={kind="kinematic"}', "robots[3].controller={}"]
-    again = load_scenario("paper-sine", ["robots[3].controller={k1=7.0}", *ov])
-    assert {again.controller_for(r).kind for r in (1, 2, 3, 4)} == {"kinematic"}
+    plan = controller_plan(scn, ["secure", "kinematic"])
+    assert plan.grid_keys == ("controller",) and plan.n_runs == 2
+    assert plan.spec.set == ["robots[3].controller={}"]
+    for run, kind in enumerate(("secure", "kinematic")):
+        again = run_scenario(plan, run)
+        assert {again.controller_for(r).kind for r in (1, 2, 3, 4)} == {kind}
+        assert again.controller_for(3) == again.controller_for(1)  # robot 3's k1 is gone
 
 
 def test_compare_rejects_unknown_kind(tmp_path):
@@ -86,7 +90,7 @@ def test_compare_rejects_unknown_kind(tmp_path):
 
 
 def test_findings_say_undetermined_when_no_window_resolves_chattering(compared):
-    from phalanx.sweep._compare import findings
+    from phalanx.analysis._report import findings
 
     out, _ = compared
     frame = pd.read_csv(out / "metrics.csv", dtype={"robot": str})

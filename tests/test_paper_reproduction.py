@@ -11,17 +11,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import phalanx._config  # noqa: F401  (float64)
 from phalanx.analysis._metrics import formation_table
 from phalanx.io._results import to_dataset
 from phalanx.scenario._build import build
 from phalanx.scenario._load import load_scenario
-from phalanx.sim._simulate import simulate
+from phalanx.sim._simulate import integrate
 
 
 def _run(name: str, overrides: list[str] | None = None):
     built = build(load_scenario(name, overrides or []))
-    traj = simulate(
+    traj = integrate(
         built.loop, built.y0, built.t_final, built.sample_rate, built.settings, built.guards
     )
     return to_dataset(built, traj)

@@ -188,7 +188,7 @@ def test_robot_helper_selects_and_labels_followers(result: xr.Dataset) -> None:
 
 
 def test_trajectories(result: xr.Dataset) -> None:
-    fig = plots.plot_trajectories(result)
+    fig = plots.trajectories(result)
     _check_common(fig, result)
     (ax,) = fig.axes
     assert len(ax.lines) == LEADERS.size
@@ -204,7 +204,7 @@ def test_trajectories(result: xr.Dataset) -> None:
 
 @pytest.mark.parametrize(
     ("func", "n_axes"),
-    [(plots.plot_formation_errors, 2), (plots.plot_torques, 2)],
+    [(plots.formation_errors, 2), (plots.torques, 2)],
 )
 def test_two_panel_time_series(result: xr.Dataset, func, n_axes: int) -> None:
     fig = func(result)
@@ -216,7 +216,7 @@ def test_two_panel_time_series(result: xr.Dataset, func, n_axes: int) -> None:
 
 
 def test_attack_estimates_draw_bounds(result: xr.Dataset) -> None:
-    fig = plots.plot_attack_estimates(result)
+    fig = plots.attack_estimates(result)
     _check_common(fig, result)
     assert len(fig.axes) == 2
     for ax in fig.axes:
@@ -229,7 +229,7 @@ def test_attack_estimates_draw_bounds(result: xr.Dataset) -> None:
 
 
 def test_rbf_outputs_one_panel_per_follower(result: xr.Dataset) -> None:
-    fig = plots.plot_rbf_outputs(result)
+    fig = plots.rbf_outputs(result)
     _check_common(fig, result)
     axes = _visible_axes(fig)
     assert len(axes) == N_FOLLOWERS
@@ -241,13 +241,13 @@ def test_rbf_outputs_one_panel_per_follower(result: xr.Dataset) -> None:
 
 def test_rbf_outputs_hides_spare_panel() -> None:
     ds = synthetic_result().sel(robot=[0, 1, 2, 3])
-    fig = plots.plot_rbf_outputs(ds)
+    fig = plots.rbf_outputs(ds)
     assert len(fig.axes) == 4
     assert len(_visible_axes(fig)) == 3
 
 
 def test_impulse_panels_mark_pulses(impulse_result: xr.Dataset) -> None:
-    fig = plots.plot_impulse_panels(impulse_result)
+    fig = plots.impulse_attacks(impulse_result)
     _check_common(fig, impulse_result)
     assert len(fig.axes) == 6
     pulses = plots._pulse_times(impulse_result)
@@ -262,7 +262,7 @@ def test_impulse_panels_mark_pulses(impulse_result: xr.Dataset) -> None:
 def test_impulse_panels_without_pulses(result: xr.Dataset) -> None:
     """A sinusoidal attack is never off: no pulse markers."""
     assert plots._pulse_times(result).size == 0
-    fig = plots.plot_impulse_panels(result)
+    fig = plots.impulse_attacks(result)
     assert [len(ax.lines) for ax in fig.axes] == [4, 4, 4, 4, 8, 8]
 
 
@@ -270,9 +270,9 @@ def test_all_nan_followers_do_not_crash() -> None:
     ds = synthetic_result()
     for name in ("e1", "a_hat_v", "attack_v", "attack_w"):
         ds[name] = ds[name] * np.nan
-    for func in (*plots.FIGURES.values(), plots.plot_impulse_panels):
+    for func in (*plots.FIGURES.values(), plots.impulse_attacks):
         assert isinstance(func(ds), Figure)
-    assert len(plots.plot_attack_estimates(ds).axes[0].lines) == N_FOLLOWERS  # no bounds
+    assert len(plots.attack_estimates(ds).axes[0].lines) == N_FOLLOWERS  # no bounds
 
 
 def _check_pngs(paths: list[pathlib.Path], names: list[str]) -> None:
@@ -298,11 +298,11 @@ def test_write_figures(tmp_path: pathlib.Path, impulse_panels: bool) -> None:
 def test_failed_run_keeps_full_time_axis_and_shades_tail() -> None:
     ds = synthetic_result(failed=True)
     t = ds["time"].values
-    fig = plots.plot_formation_errors(ds)
+    fig = plots.formation_errors(ds)
     for ax in fig.axes:
         assert ax.get_xlim() == pytest.approx((t[0], t[-1]))
         (shade,) = ax.patches
         assert shade.get_label() == "no data (run failed)"
     assert "no data (run failed)" in _legend_texts(fig)
     assert plots._last_finite_time(ds) == pytest.approx(t[int(0.8 * t.size) - 1])
-    assert not synthetic_result().pipe(plots.plot_torques).axes[0].patches
+    assert not synthetic_result().pipe(plots.torques).axes[0].patches

@@ -26,7 +26,7 @@ import pytest
 import phalanx  # noqa: F401  (float64)
 from phalanx.scenario._build import build
 from phalanx.scenario._load import load_scenario
-from phalanx.sim._simulate import simulate
+from phalanx.sim._simulate import integrate
 from reference.closed_loop_numpy import simulate_reference
 
 T_FINAL = 20.0
@@ -45,7 +45,7 @@ def built():
 
 def _engine(built, **settings):
     s = dataclasses.replace(built.settings, **settings)
-    traj = simulate(built.loop, built.y0, T_FINAL, 100.0, s, built.guards)
+    traj = integrate(built.loop, built.y0, T_FINAL, 100.0, s, built.guards)
     assert traj.failure is None
     np.testing.assert_allclose(traj.ts, TS, atol=1e-12)
     return traj.record

@@ -12,11 +12,10 @@ import pytest
 import xarray as xr
 
 import phalanx
-import phalanx._config  # float64 for JAX (also binds `phalanx` used below)
 from phalanx.io._results import load, save, to_dataset
 from phalanx.scenario._build import build
 from phalanx.scenario._load import load_scenario, validate_scenario
-from phalanx.sim._simulate import simulate
+from phalanx.sim._simulate import integrate
 
 # The same short horizon as tests/sim/test_failures.py and tests/test_cli.py: one compiled program.
 T_FINAL = 0.5
@@ -29,7 +28,7 @@ KINEMATIC = ("x", "y", "theta", "v", "omega")  # defined for every robot, the ro
 @pytest.fixture(scope="module")
 def run():
     built = build(load_scenario("paper-sine", [f"sim.t_final={T_FINAL}"]))
-    traj = simulate(
+    traj = integrate(
         built.loop, built.y0, built.t_final, built.sample_rate, built.settings, built.guards
     )
     assert traj.failure is None

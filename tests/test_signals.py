@@ -12,7 +12,6 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import phalanx._config  # noqa: F401  (float64 for JAX)
 from phalanx._signals import Constant, Pulses, SignalSum, Sinusoid
 
 # one compiled evaluator for any signal of a given structure: t is traced, not baked in

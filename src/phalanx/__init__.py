@@ -1,8 +1,172 @@
-"""phalanx: secure leader-follower formations of nonholonomic mobile robots."""
+"""phalanx: secure leader-follower formations of nonholonomic mobile robots under deception
+attacks (Mathematics 2021, 9(18), 2190), as a library and the `phalanx` command.
+
+    import phalanx as px
+    scn = px.load_scenario("paper-sine", set={"sim.t_final": 20})
+    ds = px.simulate(scn)            # an xarray.Dataset (docs/results.md)
+    px.metrics(ds)                   # a pandas DataFrame, one row per follower
+
+Everything public is re-exported here and listed in `__all__`; every other module is private
+and may change. Importing phalanx leaves JAX's global configuration alone: phalanx's own calls
+run in float64, scoped to the call (phalanx/_config.py).
+"""
 
 __version__ = "0.1.0"
 
-from . import _config  # noqa: F401  (float64 on import: every result is float64)
-from ._config import enable_compilation_cache
+import importlib
+from typing import TYPE_CHECKING
 
-__all__ = ["__version__", "enable_compilation_cache"]
+__all__ = [
+    "AnimationError",
+    "BuiltScenario",
+    "Comparison",
+    "ControllerSignals",
+    "FollowerController",
+    "Measurement",
+    "Oracle",
+    "PhalanxError",
+    "Plant",
+    "PlotError",
+    "PluginError",
+    "Problem",
+    "Replay",
+    "ResultError",
+    "Scenario",
+    "ScenarioError",
+    "Signal",
+    "SimulationError",
+    "StoreError",
+    "SweepError",
+    "SweepPlan",
+    "SweepReport",
+    "SweepSummary",
+    "__version__",
+    "animate",
+    "build",
+    "bundled_scenarios",
+    "compare",
+    "controller_kinds",
+    "enable_compilation_cache",
+    "load_scenario",
+    "load_sweep",
+    "metrics",
+    "open_result",
+    "open_sweep",
+    "plant_kinds",
+    "plots",
+    "register_controller",
+    "register_plant",
+    "register_signal",
+    "replay",
+    "run_sweep",
+    "save",
+    "signal_kinds",
+    "simulate",
+    "solve_chunk",
+    "summarize_sweep",
+]
+
+_LAZY = {  # public name -> (private module, name there); imported on first use
+    "AnimationError": ("._errors", "AnimationError"),
+    "BuiltScenario": (".scenario._build", "BuiltScenario"),
+    "Comparison": (".sweep._compare", "Comparison"),
+    "ControllerSignals": (".control._base", "ControllerSignals"),
+    "FollowerController": (".control._base", "FollowerController"),
+    "Measurement": (".control._base", "Measurement"),
+    "Oracle": (".control._base", "Oracle"),
+    "PhalanxError": ("._errors", "PhalanxError"),
+    "Plant": (".plants._base", "Plant"),
+    "PlotError": ("._errors", "PlotError"),
+    "PluginError": ("._errors", "PluginError"),
+    "Problem": ("._errors", "Problem"),
+    "Replay": (".sweep._replay", "Replay"),
+    "ResultError": ("._errors", "ResultError"),
+    "Scenario": (".scenario._schema", "Scenario"),
+    "ScenarioError": ("._errors", "ScenarioError"),
+    "Signal": ("._signals", "Signal"),
+    "SimulationError": ("._errors", "SimulationError"),
+    "StoreError": ("._errors", "StoreError"),
+    "SweepError": ("._errors", "SweepError"),
+    "SweepPlan": (".sweep._spec", "SweepPlan"),
+    "SweepReport": (".sweep._runner", "SweepReport"),
+    "SweepSummary": (".sweep._summary", "SweepSummary"),
+    "animate": (".io._animate", "write_animation"),
+    "build": ("._simulation", "build"),
+    "bundled_scenarios": (".scenario._load", "bundled_scenarios"),
+    "compare": (".sweep._compare", "compare"),
+    "controller_kinds": ("._plugins", "controller_kinds"),
+    "enable_compilation_cache": ("._config", "enable_compilation_cache"),
+    "load_scenario": (".scenario._load", "load_scenario"),
+    "load_sweep": (".sweep._spec", "load_sweep"),
+    "metrics": (".analysis._metrics", "metrics"),
+    "open_result": (".io._results", "open_result"),
+    "open_sweep": (".sweep._summary", "open_sweep"),
+    "plant_kinds": ("._plugins", "plant_kinds"),
+    "plots": (".plots", None),
+    "register_controller": ("._plugins", "register_controller"),
+    "register_plant": ("._plugins", "register_plant"),
+    "register_signal": ("._plugins", "register_signal"),
+    "replay": (".sweep._replay", "replay"),
+    "run_sweep": (".sweep._runner", "run_sweep"),
+    "save": (".io._results", "save"),
+    "signal_kinds": ("._plugins", "signal_kinds"),
+    "simulate": ("._simulation", "simulate"),
+    "solve_chunk": ("._simulation", "solve_chunk"),
+    "summarize_sweep": (".sweep._summary", "summarize_sweep"),
+}
+
+
+def __getattr__(name: str):
+    """Import a public name on first use, so that `import phalanx` (and the command, which sets
+    JAX's process options before JAX starts) stays cheap."""
+    if name not in _LAZY:
+        raise AttributeError(f"module 'phalanx' has no attribute {name!r}")
+    module, attr = _LAZY[name]
+    value = importlib.import_module(module, __name__)
+    value = value if attr is None else getattr(value, attr)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)
+
+
+if TYPE_CHECKING:
+    from . import plots
+    from ._config import enable_compilation_cache
+    from ._errors import (
+        AnimationError,
+        PhalanxError,
+        PlotError,
+        PluginError,
+        Problem,
+        ResultError,
+        ScenarioError,
+        SimulationError,
+        StoreError,
+        SweepError,
+    )
+    from ._plugins import (
+        controller_kinds,
+        plant_kinds,
+        register_controller,
+        register_plant,
+        register_signal,
+        signal_kinds,
+    )
+    from ._signals import Signal
+    from ._simulation import build, simulate, solve_chunk
+    from .analysis._metrics import metrics
+    from .control._base import ControllerSignals, FollowerController, Measurement, Oracle
+    from .io._animate import write_animation as animate
+    from .io._results import open_result, save
+    from .plants._base import Plant
+    from .scenario._build import BuiltScenario
+    from .scenario._load import bundled_scenarios, load_scenario
+    from .scenario._schema import Scenario
+    from .sweep._compare import Comparison, compare
+    from .sweep._replay import Replay, replay
+    from .sweep._runner import SweepReport, run_sweep
+    from .sweep._spec import SweepPlan, load_sweep
+    from .sweep._summary import SweepSummary, open_sweep, summarize_sweep

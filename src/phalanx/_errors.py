@@ -61,6 +61,10 @@ class AnimationError(PhalanxError):
     """An animation that cannot be written (format, missing encoder, empty result)."""
 
 
+class PlotError(PhalanxError):
+    """A figure that cannot be drawn as asked (e.g. the wrong number of axes)."""
+
+
 class PluginError(PhalanxError):
     """A controller, plant or signal kind that cannot be registered or loaded."""
 

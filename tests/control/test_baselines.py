@@ -20,7 +20,7 @@ from phalanx.control.baselines._exact_model import ExactModelController
 from phalanx.io._results import to_dataset
 from phalanx.scenario._build import build
 from phalanx.scenario._load import ScenarioError, load_scenario
-from phalanx.sim._simulate import simulate
+from phalanx.sim._simulate import integrate
 
 CLEAN = ["attacks=[]", "disturbances=[]", "sim.t_final=20"]
 MIXED = [
@@ -37,14 +37,14 @@ def clean_run():
     phalanx.enable_compilation_cache()
     scn = load_scenario("paper-sine", CLEAN + MIXED)
     built = build(scn)
-    traj = simulate(built.loop, built.y0, built.t_final, built.sample_rate, built.settings,
+    traj = integrate(built.loop, built.y0, built.t_final, built.sample_rate, built.settings,
                     built.guards)  # fmt: skip
     return scn, to_dataset(built, traj)
 
 
 def test_every_kind_is_registered():
-    assert set(controller_registry.names()) == {"secure", "dsc-rbfn", "kinematic", "exact-model",
-                                     "sliding-mode"}  # fmt: skip
+    own = ("secure", "dsc-rbfn", "kinematic", "exact-model", "sliding-mode")
+    assert controller_registry.names()[: len(own)] == own  # a test may have registered more
 
 
 def test_mixed_scenario_builds_one_group_per_kind(clean_run):

@@ -12,7 +12,6 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import phalanx._config  # noqa: F401  (float64 for JAX)
 from phalanx.control._dsc import filter_rate
 
 TS = np.linspace(0.0, 2.0, 41)  # 5 time constants of the slower channel below

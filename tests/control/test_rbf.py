@@ -17,7 +17,6 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import phalanx._config  # noqa: F401  (float64 for JAX)
 from phalanx.control._rbf import CentreBasis, LatticeBasis
 
 LEVELS = (-1.0, 0.0, 1.0)

@@ -22,7 +22,6 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-import phalanx._config  # noqa: F401  (float64 for JAX)
 from phalanx.control._rbf import CentreBasis
 from phalanx.control._secure import Measurement, SecureController, SecureGains, SecureState
 from phalanx.robots._dynamics import input_matrix_B

@@ -18,7 +18,6 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-import phalanx._config  # noqa: F401  (float64 for JAX)
 from phalanx.formation._geometry import lpsi_rates, pair_geometry, wrap_angle
 from phalanx.robots._kinematics import unicycle_rates
 

@@ -10,7 +10,6 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import phalanx._config  # noqa: F401  (float64 for JAX)
 from phalanx._errors import ScenarioError
 from phalanx.io._results import to_dataset
 from phalanx.plants._kinematic import KinematicState, KinematicUnicycle
@@ -19,7 +18,7 @@ from phalanx.robots._dynamics import paper_robot_params, velocity_derivative
 from phalanx.robots._kinematics import unicycle_rates
 from phalanx.scenario._build import build
 from phalanx.scenario._load import load_scenario
-from phalanx.sim._simulate import simulate
+from phalanx.sim._simulate import integrate
 
 finite = st.floats(-5.0, 5.0, allow_nan=False, allow_subnormal=False)  # XLA flushes subnormals
 vec = lambda n: st.lists(finite, min_size=n, max_size=n)  # noqa: E731
@@ -72,7 +71,7 @@ def mixed():
         ["sim.t_final=12", 'robots[1].plant="kinematic"', 'robots[3].plant="kinematic"'],
     )
     built = build(scn)
-    traj = simulate(built.loop, built.y0, built.t_final, built.sample_rate, built.settings,
+    traj = integrate(built.loop, built.y0, built.t_final, built.sample_rate, built.settings,
                     built.guards)  # fmt: skip
     return built, to_dataset(built, traj), traj
 

@@ -17,7 +17,6 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import phalanx._config  # noqa: F401  (float64 for JAX)
 from phalanx.robots._kinematics import unicycle_rates
 
 FRACTIONS = np.linspace(0.0, 1.0, 17)  # save points as fractions of the horizon (last is 1.0)

@@ -15,7 +15,7 @@ import pytest
 
 from phalanx.scenario._build import build
 from phalanx.scenario._load import bundled_description, load_scenario
-from phalanx.sim._simulate import simulate
+from phalanx.sim._simulate import integrate
 
 NEW = ("tree-20", "wedge-to-column", "uncertain-random")
 
@@ -40,7 +40,7 @@ def test_tree_20_is_a_deep_tree():
 
 def test_tree_20_converges_on_a_short_horizon():
     built = build(load_scenario("tree-20", ["sim.t_final=15", "sim.sample_rate=10"]))
-    traj = simulate(
+    traj = integrate(
         built.loop, built.y0, built.t_final, built.sample_rate, built.settings, built.guards
     )
     assert traj.failure is None

@@ -16,14 +16,14 @@ from hypothesis import strategies as st
 
 from phalanx.scenario._build import build
 from phalanx.scenario._load import load_scenario
-from phalanx.sim._simulate import simulate
+from phalanx.sim._simulate import integrate
 
 SHORT = ["sim.t_final=2.0", "sim.solver=rk4", "sim.dt=1e-3", "sim.sample_rate=50"]
 
 
 def errors(overrides: list[str]) -> tuple[np.ndarray, np.ndarray]:
     built = build(load_scenario("paper-sine", [*SHORT, *overrides]))
-    traj = simulate(
+    traj = integrate(
         built.loop, built.y0, built.t_final, built.sample_rate, built.settings, built.guards
     )
     assert traj.failure is None

@@ -12,7 +12,6 @@ from pathlib import Path
 
 import pytest
 
-import phalanx._config  # noqa: F401  (float64 for JAX)
 from phalanx.scenario._build import build
 from phalanx.scenario._load import (
     ScenarioError,

@@ -14,11 +14,10 @@ import re
 import numpy as np
 import pytest
 
-import phalanx._config  # noqa: F401  (float64 for JAX)
 from phalanx.io._results import to_dataset
 from phalanx.scenario._build import build
 from phalanx.scenario._load import load_scenario
-from phalanx.sim._simulate import Failure, sample_times, simulate
+from phalanx.sim._simulate import Failure, integrate, sample_times
 
 T_FINAL = 0.5
 GRID = sample_times(T_FINAL, 100.0)
@@ -46,7 +45,7 @@ RENAMED = [
 
 def run(overrides):
     built = build(load_scenario("paper-sine", [f"sim.t_final={T_FINAL}", *overrides]))
-    traj = simulate(
+    traj = integrate(
         built.loop, built.y0, built.t_final, built.sample_rate, built.settings, built.guards
     )
     return built, traj

@@ -14,7 +14,6 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import phalanx._config  # noqa: F401  (float64 for JAX)
 from phalanx.sim._simulate import plan_chunks, sample_times, segment_splits
 from phalanx.sim._solvers import RK4
 

@@ -9,7 +9,7 @@ import numpy as np
 from phalanx.scenario._build import build
 from phalanx.scenario._load import load_scenario
 from phalanx.sim._batch import simulate_batch, structure_key
-from phalanx.sim._simulate import simulate
+from phalanx.sim._simulate import integrate
 
 
 def _built(m_b: float, phase: float, t_final: float = 1.0):
@@ -43,7 +43,7 @@ def test_lanes_are_independent_and_match_single_runs():
     a_alone = simulate_batch([a.loop], [a.y0], *args, width=2)[0]  # padded
     assert _same(ab[0], ba[1]) and _same(ab[1], ba[0]) and _same(ab[0], a_alone)
     assert ab[0].num_steps == a_alone.num_steps
-    single = simulate(a.loop, a.y0, *args)
+    single = integrate(a.loop, a.y0, *args)
     # measured: vmapped and single-run results are bit-identical on XLA CPU today; the sweep
     # does not rely on it (it replays through simulate_batch with the stored width)
     np.testing.assert_allclose(single.record.e1, ab[0].record.e1, rtol=0, atol=1e-12)

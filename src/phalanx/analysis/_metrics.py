@@ -7,6 +7,7 @@ a mean over samples is the time average).
 from __future__ import annotations
 
 import numpy as np
+import pandas as pd
 import xarray as xr
 
 
@@ -315,3 +316,22 @@ def formation_summary(table: xr.Dataset) -> xr.Dataset:
         [table.mean("robot", keep_attrs=True), table.max("robot", keep_attrs=True)],
         dim=xr.DataArray(["mean", "max"], dims="stat", name="stat"),
     )
+
+
+UNITS = {
+    **{k: unit for k, (_, unit) in COMPARISON_COLUMNS.items()},
+    "max_e1": "m",
+    "max_e2": "rad",
+}
+
+
+def metrics(ds: xr.Dataset, t_start: float = 10.0) -> pd.DataFrame:
+    """Every per-follower metric of a result (RUN_METRICS, docs/results.md "Metrics"): one row
+    per follower, indexed by robot id, its leader first. Tracking and chattering metrics over
+    t >= t_start; `df.attrs["units"]` gives each column's unit."""
+    table = run_metrics(ds, RUN_METRICS, t_start)
+    df = table.to_dataframe()[list(RUN_METRICS)]
+    df.index = df.index.astype(int)
+    df.insert(0, "leader", [int(ds.leader.sel(robot=r)) for r in df.index])
+    df.attrs.update(units={k: UNITS[k] for k in RUN_METRICS}, t_start=t_start)
+    return df

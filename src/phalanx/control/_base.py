@@ -60,6 +60,16 @@ class ControllerSignals(NamedTuple):
     rbf_out: Array  # (2,)
     W_norm: Array  # (2,)
 
+    @classmethod
+    def of(cls, e1: Array, e2: Array, **known: Array) -> ControllerSignals:
+        """The signals a controller has (e1 and e2 at least); NaN for the rest."""
+        scalars = ("e3", "theta_r")
+        values = {k: jnp.full((), jnp.nan) if k in scalars else nan2() for k in cls._fields}
+        unknown = set(known) - set(cls._fields)
+        if unknown:
+            raise TypeError(f"ControllerSignals has no field(s) {', '.join(sorted(unknown))}")
+        return cls(**{**values, "e1": e1, "e2": e2, **known})
+
 
 def nan2() -> Array:
     return jnp.full((2,), jnp.nan)

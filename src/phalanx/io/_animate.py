@@ -9,6 +9,7 @@ dependency); MP4 through FFMpegWriter only if ffmpeg is installed.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import xarray as xr
@@ -43,6 +44,11 @@ def attacked(ds: xr.Dataset) -> np.ndarray:
     return flags
 
 
+class Animation(NamedTuple):
+    path: Path
+    frames: int
+
+
 def write_animation(
     ds: xr.Dataset,
     out: str | Path,
@@ -50,8 +56,12 @@ def write_animation(
     every: int = 10,
     trail: float = 10.0,
     dpi: int = 80,
-) -> tuple[Path, int]:
-    """Write the animation to `out` (.gif, or .mp4 with ffmpeg); returns (path, frames)."""
+) -> Animation:
+    """Animate a result into `out` (.gif through Pillow, or .mp4 with ffmpeg): robots as
+    oriented triangles, the followers' sensor points, the leader-follower links (red dashed
+    while attacked) and `trail` seconds of trails; every `every`-th sample is a frame, shown
+    at `fps` frames per second. Raises AnimationError for an unknown format, a missing
+    encoder or an empty result."""
     out = Path(out)
     suffix = out.suffix.lower()
     if suffix == ".gif":
@@ -132,4 +142,4 @@ def write_animation(
             label.set_text(f"t = {t[i]:6.2f} s")
             writer.grab_frame()
     fig.clear()
-    return out, len(frames)
+    return Animation(out, len(frames))

@@ -1,6 +1,8 @@
 """Overlay figures of several results of the same scenario, one per controller (`phalanx
-compare`). Like plots.py: object-oriented matplotlib (no pyplot), reads results, never
-simulates. Each controller keeps one colour in every figure."""
+compare`). Like io/_figures.py: object-oriented matplotlib (no pyplot), reads results, never
+simulates, returns the Figure; `ax=None` draws a new figure, or `ax` is a (rows, followers)
+array of Axes (one Axes for the trajectories). Each controller keeps one colour in every figure.
+"""
 
 from __future__ import annotations
 
@@ -9,7 +11,10 @@ from collections.abc import Mapping
 
 import numpy as np
 import xarray as xr
+from matplotlib.axes import Axes
 from matplotlib.figure import Figure
+
+from .._errors import PlotError
 
 DPI = 110
 COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink")
@@ -23,12 +28,21 @@ def _followers(ds: xr.Dataset) -> list[int]:
     return [int(r) for r in ds.robot.values[ds.leader.values >= 0]]
 
 
-def _grid(results, rows: list[tuple[str, str | None, str]], title: str) -> Figure:
+def _grid(results, rows: list[tuple[str, str | None, str]], title: str, ax=None) -> Figure:
     """rows: (variable, wheel or None, y label); one column per follower."""
     first = next(iter(results.values()))
     fol = _followers(first)
-    fig = Figure(figsize=(3.2 * len(fol) + 1, 2.4 * len(rows) + 0.8), layout="constrained")
-    axes = np.atleast_2d(fig.subplots(len(rows), len(fol), sharex=True, squeeze=False))
+    if ax is None:
+        fig = Figure(figsize=(3.2 * len(fol) + 1, 2.4 * len(rows) + 0.8), layout="constrained")
+        axes = np.atleast_2d(fig.subplots(len(rows), len(fol), sharex=True, squeeze=False))
+    else:
+        axes = np.asarray(ax, dtype=object).reshape(-1)
+        if axes.size != len(rows) * len(fol) or not all(isinstance(a, Axes) for a in axes):
+            raise PlotError(
+                f"{title}: ax must be None or {len(rows)} x {len(fol)} Axes (rows x followers)"
+            )
+        axes = axes.reshape(len(rows), len(fol))
+        fig = axes[0, 0].get_figure()
     colors = _colors(results)
     for c, rid in enumerate(fol):
         for r, (var, wheel, ylabel) in enumerate(rows):
@@ -46,37 +60,43 @@ def _grid(results, rows: list[tuple[str, str | None, str]], title: str) -> Figur
             if r == len(rows) - 1:
                 ax.set_xlabel("time [s]")
     axes[0, 0].legend(fontsize="x-small")
-    fig.suptitle(title)
+    if ax is None:
+        fig.suptitle(title)
     return fig
 
 
-def plot_errors(results: Mapping[str, xr.Dataset]) -> Figure:
+def compare_errors(results: Mapping[str, xr.Dataset], ax=None) -> Figure:
     """e1 (eq. 7) and e2 (eq. 8) of every follower, one line per controller."""
     return _grid(
-        results, [("e1", None, "$e_1$ [m]"), ("e2", None, "$e_2$ [rad]")], "formation errors"
+        results, [("e1", None, "$e_1$ [m]"), ("e2", None, "$e_2$ [rad]")], "formation errors", ax
     )
 
 
-def plot_torques(results: Mapping[str, xr.Dataset]) -> Figure:
+def compare_torques(results: Mapping[str, xr.Dataset], ax=None) -> Figure:
     """Wheel torques (right, left) of every follower, one line per controller."""
     return _grid(
         results,
         [("tau", "right", r"$\tau_{right}$ [N m]"), ("tau", "left", r"$\tau_{left}$ [N m]")],
         "control torques",
+        ax,
     )
 
 
-def plot_velocities(results: Mapping[str, xr.Dataset]) -> Figure:
+def compare_velocities(results: Mapping[str, xr.Dataset], ax=None) -> Figure:
     """Follower velocities v, omega (where chattering shows first)."""
     return _grid(
-        results, [("v", None, "v [m/s]"), ("omega", None, r"$\omega$ [rad/s]")], "velocities"
+        results, [("v", None, "v [m/s]"), ("omega", None, r"$\omega$ [rad/s]")], "velocities", ax
     )
 
 
-def plot_trajectories(results: Mapping[str, xr.Dataset]) -> Figure:
+def compare_trajectories(results: Mapping[str, xr.Dataset], ax: Axes | None = None) -> Figure:
     """x-y paths: the leader (black) and every follower, one colour per controller."""
-    fig = Figure(figsize=(8, 7), layout="constrained")
-    ax = fig.subplots()
+    if ax is None:
+        fig = Figure(figsize=(8, 7), layout="constrained")
+        ax = fig.subplots()
+    elif not isinstance(ax, Axes):
+        raise PlotError(f"compare_trajectories: ax must be None or one Axes, got {ax!r}")
+    fig = ax.get_figure()
     colors = _colors(results)
     first = next(iter(results.values()))
     root = int(first.robot.values[first.leader.values < 0][0])
@@ -99,7 +119,7 @@ def plot_trajectories(results: Mapping[str, xr.Dataset]) -> Figure:
     return fig
 
 
-def plot_attack_estimates(results: Mapping[str, xr.Dataset]) -> Figure | None:
+def compare_attack_estimates(results: Mapping[str, xr.Dataset], ax=None) -> Figure | None:
     """a_hat_v, a_hat_w (eq. 18) of the controllers that estimate them, against the true
     bound max_t |a|; None if no controller has an estimate."""
     with_est = {n: ds for n, ds in results.items() if np.isfinite(ds.a_hat_v.values).any()}
@@ -109,9 +129,10 @@ def plot_attack_estimates(results: Mapping[str, xr.Dataset]) -> Figure | None:
         with_est,
         [("a_hat_v", None, r"$\hat a_v$ [m/s]"), ("a_hat_w", None, r"$\hat a_\omega$ [rad/s]")],
         "attack-bound estimates (dotted: true bound max |a|)",
+        ax,
     )
     ds = next(iter(with_est.values()))
-    axes = np.array(fig.axes).reshape(2, -1)
+    axes = np.asarray(fig.axes if ax is None else ax, dtype=object).reshape(2, -1)
     for c, rid in enumerate(_followers(ds)):
         for r, var in enumerate(("attack_v", "attack_w")):
             bound = float(np.abs(ds[var].sel(robot=rid)).max())
@@ -120,11 +141,11 @@ def plot_attack_estimates(results: Mapping[str, xr.Dataset]) -> Figure | None:
 
 
 FIGURES = {
-    "errors": plot_errors,
-    "torques": plot_torques,
-    "velocities": plot_velocities,
-    "trajectories": plot_trajectories,
-    "attack_estimates": plot_attack_estimates,
+    "errors": compare_errors,
+    "torques": compare_torques,
+    "velocities": compare_velocities,
+    "trajectories": compare_trajectories,
+    "attack_estimates": compare_attack_estimates,
 }
 
 

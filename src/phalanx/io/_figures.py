@@ -2,7 +2,12 @@
 
 Every function takes the simulator's result ``xarray.Dataset`` (coords ``time``, ``robot``,
 ``wheel`` = right/left, ``channel`` = linear/angular; per-robot ``leader``, -1 for the root)
-and returns a :class:`matplotlib.figure.Figure`. Nothing here simulates.
+and ``ax=``, and returns the :class:`matplotlib.figure.Figure` it drew on. Nothing here
+simulates.
+
+``ax=None`` draws the paper's layout in a new figure (title, one legend below). ``ax`` may
+instead be one Axes per panel (a sequence), or a single Axes for a figure of several panels,
+which then overlays them, told apart by line style (solid, dashed, dotted; a legend explains).
 
 Figures are built with the object-oriented API (:class:`~matplotlib.figure.Figure`, no
 ``pyplot``), so the module is backend-independent and works headless: saving to PNG uses
@@ -26,13 +31,15 @@ from matplotlib.collections import LineCollection, PolyCollection
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
+from .._errors import PlotError
+
 __all__ = [
-    "plot_attack_estimates",
-    "plot_formation_errors",
-    "plot_impulse_panels",
-    "plot_rbf_outputs",
-    "plot_torques",
-    "plot_trajectories",
+    "attack_estimates",
+    "formation_errors",
+    "impulse_attacks",
+    "rbf_outputs",
+    "torques",
+    "trajectories",
     "write_figures",
 ]
 
@@ -179,15 +186,111 @@ def _triangle(x: float, y: float, theta: float, size: float) -> np.ndarray:
     return body @ np.array([[c, s], [-s, c]]) + np.array([x, y])
 
 
-def plot_trajectories(ds: xr.Dataset, snapshot_every: float = SNAPSHOT_EVERY) -> Figure:
+# ------------------------------------------------------------------ panels and `ax=`
+STYLES = ("-", "--", ":", "-.")  # the panels of an overlay (one Axes for several panels)
+
+
+class Panel(NamedTuple):
+    """One panel of a figure: `draw(ax, ds, linestyle, label)` draws its lines (robot labels
+    on the lines when `label`), with its y label and caption."""
+
+    draw: Callable[[Axes, xr.Dataset, str, bool], None]
+    ylabel: str
+    caption: str
+    short: str  # what the panel shows, in an overlay's y label and legend
+
+
+AxesArg = Axes | Sequence[Axes] | np.ndarray | None
+
+
+def _target_axes(ax: AxesArg, n: int, name: str) -> tuple[list[Axes], bool]:
+    """(the axes to draw the n panels on, whether they are overlaid on one Axes)."""
+    if isinstance(ax, Axes):
+        return [ax] * n, n > 1
+    axes = list(np.ravel(np.asarray(ax, dtype=object)))
+    if len(axes) != n or not all(isinstance(a, Axes) for a in axes):
+        raise PlotError(
+            f"{name}: ax must be None, one matplotlib Axes or {n} Axes (one per panel); "
+            f"got {type(ax).__name__} of {len(axes)}"
+        )
+    return axes, False
+
+
+def _draw(
+    ds: xr.Dataset,
+    panels: Sequence[Panel],
+    ax: AxesArg,
+    name: str,
+    what: str,
+    layout: tuple[int, int],
+    size: tuple[float, float],
+    extra: Sequence[Artist] = (),
+    ncol: int = 4,
+) -> Figure:
+    """Draw `panels`: in a new figure with the paper's layout (ax None), or on the given axes."""
+    if ax is None:
+        fig, grid = _new_figure(*layout, size)
+        flat = grid.ravel()
+        for k, (a, p) in enumerate(zip(flat, panels, strict=False)):
+            p.draw(a, ds, "-", True)
+            last_row = k >= len(panels) - layout[1]
+            _label_axes(a, ds, p.ylabel, p.caption, xlabel=last_row)
+        for a in flat[len(panels) :]:
+            a.set_visible(False)
+        return _finish(fig, ds, what, extra, ncol=ncol)
+    axes, overlay = _target_axes(ax, len(panels), name)
+    if overlay:
+        styles = [STYLES[k % len(STYLES)] for k in range(len(panels))]
+        names = [f"{p.short} ({_STYLE_NAMES[s]})" for p, s in zip(panels, styles, strict=True)]
+        for k, (p, s) in enumerate(zip(panels, styles, strict=True)):
+            p.draw(axes[0], ds, s, k == 0)
+        _label_axes(axes[0], ds, ", ".join(names))
+        proxies = [_style_proxy(n, s) for n, s in zip(names, styles, strict=True)]
+        handles = axes[0].get_legend_handles_labels()[0]
+        axes[0].legend(handles=[*handles, *proxies], fontsize="small")
+    else:
+        for a, p in zip(axes, panels, strict=True):
+            p.draw(a, ds, "-", True)
+            _label_axes(a, ds, p.ylabel, p.caption)
+        axes[0].legend(fontsize="small")
+    return axes[0].get_figure()
+
+
+_STYLE_NAMES = {"-": "solid", "--": "dashed", ":": "dotted", "-.": "dash-dot"}
+
+
+def _followers_of(var: str, **sel: Any) -> Callable[[Axes, xr.Dataset, str, bool], None]:
+    def draw(ax: Axes, ds: xr.Dataset, linestyle: str, label: bool) -> None:
+        _plot_followers(ax, ds, var, linestyle=linestyle, label=label, **sel)
+
+    return draw
+
+
+# ------------------------------------------------------------------ the paper's figures
+def trajectories(
+    ds: xr.Dataset, ax: Axes | None = None, snapshot_every: float = SNAPSHOT_EVERY
+) -> Figure:
     """Paper Fig. 3 ("Formation tracking result"): x-y paths of all robots.
 
     Oriented triangles mark each robot's pose at t0 and every `snapshot_every` seconds
     (plus the last finite sample); dashed grey segments join every leader-follower pair at
     those instants, showing the formation shape. Equal aspect ratio.
     """
-    fig = Figure(figsize=(7.5, 7.0), layout="constrained")
-    ax = fig.subplots()
+    if ax is None:
+        fig = Figure(figsize=(7.5, 7.0), layout="constrained")
+        target = fig.subplots()
+    elif isinstance(ax, Axes):
+        target = ax
+    else:
+        raise PlotError(f"trajectories: ax must be None or one matplotlib Axes, got {ax!r}")
+    _draw_trajectories(target, ds, snapshot_every)
+    if ax is None:
+        return _finish(fig, ds, "Fig. 3 formation tracking", ncol=3)
+    target.legend(fontsize="small")
+    return target.get_figure()
+
+
+def _draw_trajectories(ax: Axes, ds: xr.Dataset, snapshot_every: float) -> None:
     robots = _robots(ds, followers_only=False)
     x, y, th = (ds[v].transpose("time", "robot").values for v in ("x", "y", "theta"))
     col = {r.id: i for i, r in enumerate(robots)}  # robot id -> column in the arrays
@@ -235,31 +338,28 @@ def plot_trajectories(ds: xr.Dataset, snapshot_every: float = SNAPSHOT_EVERY) ->
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.grid(True, alpha=0.3)
-    return _finish(fig, ds, "Fig. 3 formation tracking", ncol=3)
 
 
-def plot_formation_errors(ds: xr.Dataset) -> Figure:
+def formation_errors(ds: xr.Dataset, ax: AxesArg = None) -> Figure:
     """Paper Fig. 4 ("Formation errors"): (a) distance errors e1 [m], (b) angle errors e2 [rad]."""
-    fig, axes = _new_figure(2, 1, (7.5, 6.5))
-    for ax, var, ylabel, panel, last in (
-        (axes[0, 0], "e1", "$e_{1,j}$ [m]", "(a) distance errors $e_{1,j}$", False),
-        (axes[1, 0], "e2", "$e_{2,j}$ [rad]", "(b) angle errors $e_{2,j}$", True),
-    ):
-        _plot_followers(ax, ds, var)
-        _label_axes(ax, ds, ylabel, panel, xlabel=last)
-    return _finish(fig, ds, "Fig. 4 formation errors")
+    panels = [
+        Panel(_followers_of("e1"), "$e_{1,j}$ [m]", "(a) distance errors $e_{1,j}$",
+              "$e_1$ [m]"),
+        Panel(_followers_of("e2"), "$e_{2,j}$ [rad]", "(b) angle errors $e_{2,j}$",
+              "$e_2$ [rad]"),
+    ]  # fmt: skip
+    return _draw(ds, panels, ax, "formation_errors", "Fig. 4 formation errors", (2, 1), (7.5, 6.5))
 
 
-def plot_torques(ds: xr.Dataset) -> Figure:
+def torques(ds: xr.Dataset, ax: AxesArg = None) -> Figure:
     """Paper Fig. 5 ("Control torque tau_j"): (a) tau_1 (right wheel), (b) tau_2 (left wheel)."""
-    fig, axes = _new_figure(2, 1, (7.5, 6.5))
-    for ax, wheel, ylabel, panel, last in (
-        (axes[0, 0], "right", r"$\tau_{1,j}$ [N m]", r"(a) $\tau_1$ (right wheel)", False),
-        (axes[1, 0], "left", r"$\tau_{2,j}$ [N m]", r"(b) $\tau_2$ (left wheel)", True),
-    ):
-        _plot_followers(ax, ds, "tau", wheel=wheel)
-        _label_axes(ax, ds, ylabel, panel, xlabel=last)
-    return _finish(fig, ds, "Fig. 5 control torques")
+    panels = [
+        Panel(_followers_of("tau", wheel="right"), r"$\tau_{1,j}$ [N m]",
+              r"(a) $\tau_1$ (right wheel)", r"$\tau_1$ (right) [N m]"),
+        Panel(_followers_of("tau", wheel="left"), r"$\tau_{2,j}$ [N m]",
+              r"(b) $\tau_2$ (left wheel)", r"$\tau_2$ (left) [N m]"),
+    ]  # fmt: skip
+    return _draw(ds, panels, ax, "torques", "Fig. 5 control torques", (2, 1), (7.5, 6.5))
 
 
 def _attack_bound(ds: xr.Dataset, var: str, robot: int) -> float:
@@ -269,53 +369,73 @@ def _attack_bound(ds: xr.Dataset, var: str, robot: int) -> float:
     return float(a.max()) if a.size else math.nan
 
 
-def plot_attack_estimates(ds: xr.Dataset) -> Figure:
+def _estimates_with_bounds(est: str, attack: str) -> Callable[[Axes, xr.Dataset, str, bool], None]:
+    """One follower line of an attack-bound estimate each, and the true bound max_t |attack|
+    as a dotted horizontal line in the follower's colour."""
+
+    def draw(ax: Axes, ds: xr.Dataset, linestyle: str, label: bool) -> None:
+        _plot_followers(ax, ds, est, linestyle=linestyle, label=label)
+        for r in _robots(ds):
+            bound = _attack_bound(ds, attack, r.id)
+            if np.isfinite(bound):
+                ax.axhline(bound, color=r.color, linestyle=":", lw=1.2)
+
+    return draw
+
+
+def attack_estimates(ds: xr.Dataset, ax: AxesArg = None) -> Figure:
     """Paper Fig. 6 ("Estimates of attack signals"): a_hat_v and a_hat_w per follower.
 
     Each follower's true bound max_t |attack| is drawn as a dotted horizontal line in the
     follower's colour, for reference (the estimates should settle near/above it).
     """
-    fig, axes = _new_figure(2, 1, (7.5, 6.5))
-    for ax, est, attack, ylabel, panel, last in (
-        (axes[0, 0], "a_hat_v", "attack_v", r"$\hat a_{v,j}$ [m/s]", "(a) velocity", False),
-        (axes[1, 0], "a_hat_w", "attack_w", r"$\hat a_{\omega,j}$ [rad/s]", "(b) angular", True),
-    ):
-        _plot_followers(ax, ds, est)
-        for r in _robots(ds):
-            bound = _attack_bound(ds, attack, r.id)
-            if np.isfinite(bound):
-                ax.axhline(bound, color=r.color, linestyle=":", lw=1.2)
-        _label_axes(ax, ds, ylabel, f"{panel} attack-bound estimates", xlabel=last)
+    panels = [
+        Panel(_estimates_with_bounds("a_hat_v", "attack_v"), r"$\hat a_{v,j}$ [m/s]",
+              "(a) velocity attack-bound estimates", r"$\hat a_v$ [m/s]"),
+        Panel(_estimates_with_bounds("a_hat_w", "attack_w"), r"$\hat a_{\omega,j}$ [rad/s]",
+              "(b) angular attack-bound estimates", r"$\hat a_\omega$ [rad/s]"),
+    ]  # fmt: skip
     proxies = [
         _style_proxy("estimate $\\hat a_j$ (solid)"),
         _style_proxy("true bound $\\max_t |a|$ (dotted)", ":"),
     ]
-    return _finish(fig, ds, "Fig. 6 attack estimates", proxies, ncol=3)
+    return _draw(ds, panels, ax, "attack_estimates", "Fig. 6 attack estimates", (2, 1),
+                 (7.5, 6.5), proxies, ncol=3)  # fmt: skip
 
 
-def plot_rbf_outputs(ds: xr.Dataset) -> Figure:
-    """Paper Fig. 7 ("Outputs of RBFNs"): one panel per follower.
+def _rbf_of(r: Robot) -> Callable[[Axes, xr.Dataset, str, bool], None]:
+    def draw(ax: Axes, ds: xr.Dataset, linestyle: str, label: bool) -> None:
+        t = ds["time"].values
+        out = ds["rbf_out"].sel(robot=r.id)
+        ax.plot(t, out.sel(channel="linear").values, color=r.color, lw=1.2, label=r.label)
+        ax.plot(t, out.sel(channel="angular").values, color=r.color, lw=1.2, linestyle="--")
+
+    return draw
+
+
+def rbf_outputs(ds: xr.Dataset, ax: AxesArg = None) -> Figure:
+    """Paper Fig. 7 ("Outputs of RBFNs"): one panel per follower (on one Axes: every follower,
+    by colour).
 
     Solid: W_1^T Phi (channel "linear"); dashed: W_2^T Phi (channel "angular").
     """
     followers = _robots(ds)
-    ncols = 2 if len(followers) > 1 else 1
-    nrows = max(1, math.ceil(len(followers) / ncols))
-    fig, axes = _new_figure(nrows, ncols, (9.0, 2.4 * nrows + 1.6))
-    t = ds["time"].values
-    flat = axes.ravel()
-    for k, (ax, r) in enumerate(zip(flat, followers, strict=False)):
-        out = ds["rbf_out"].sel(robot=r.id)
-        ax.plot(t, out.sel(channel="linear").values, color=r.color, lw=1.2, label=r.label)
-        ax.plot(t, out.sel(channel="angular").values, color=r.color, lw=1.2, linestyle="--")
-        _label_axes(ax, ds, "RBFN output [N m]", r.label, xlabel=k >= len(followers) - ncols)
-    for ax in flat[len(followers) :]:
-        ax.set_visible(False)
+    panels = [Panel(_rbf_of(r), "RBFN output [N m]", r.label, "RBFN output [N m]")
+              for r in followers]  # fmt: skip
     proxies = [
         _style_proxy(r"$\hat W_{1,j}^T \Phi_j$ (solid)"),
         _style_proxy(r"$\hat W_{2,j}^T \Phi_j$ (dashed)", "--"),
     ]
-    return _finish(fig, ds, "Fig. 7 RBFN outputs", proxies, ncol=3)
+    if isinstance(ax, Axes):  # every follower on one Axes: colours tell them apart
+        for p in panels:
+            p.draw(ax, ds, "-", True)
+        _label_axes(ax, ds, "RBFN output [N m]")
+        ax.legend(handles=[*ax.get_legend_handles_labels()[0], *proxies], fontsize="small")
+        return ax.get_figure()
+    ncols = 2 if len(followers) > 1 else 1
+    nrows = max(1, math.ceil(len(followers) / ncols))
+    return _draw(ds, panels, ax, "rbf_outputs", "Fig. 7 RBFN outputs", (nrows, ncols),
+                 (9.0, 2.4 * nrows + 1.6), proxies, ncol=3)  # fmt: skip
 
 
 def _pulse_times(ds: xr.Dataset, max_pulses: int = 12) -> np.ndarray:
@@ -334,45 +454,51 @@ def _pulse_times(ds: xr.Dataset, max_pulses: int = 12) -> np.ndarray:
     return ds["time"].values[onsets] if 0 < onsets.size <= max_pulses else np.array([])
 
 
-def plot_impulse_panels(ds: xr.Dataset) -> Figure:
+def _two_channels(v: str, w: str) -> Callable[[Axes, xr.Dataset, str, bool], None]:
+    def draw(ax: Axes, ds: xr.Dataset, linestyle: str, label: bool) -> None:
+        _plot_followers(ax, ds, v, label=label)
+        _plot_followers(ax, ds, w, linestyle="--", label=False)
+
+    return draw
+
+
+def impulse_attacks(ds: xr.Dataset, ax: Sequence[Axes] | np.ndarray | None = None) -> Figure:
     """Paper Fig. 8 ("Simulation results for impulse attack signals"): a 3x2 grid.
 
     e1, e2 / tau right, tau left / attack estimates (solid a_hat_v, dashed a_hat_w) and the
     applied attacks (solid attack_v, dashed attack_w). Pulse onsets are marked by thin
-    vertical lines in every panel.
+    vertical lines in every panel. Six panels of four units: `ax` is None or six Axes.
     """
-    fig, axes = _new_figure(3, 2, (11.0, 9.0))
-    _plot_followers(axes[0, 0], ds, "e1")
-    _label_axes(axes[0, 0], ds, "$e_{1,j}$ [m]", "(a) distance errors", xlabel=False)
-    _plot_followers(axes[0, 1], ds, "e2")
-    _label_axes(axes[0, 1], ds, "$e_{2,j}$ [rad]", "(b) angle errors", xlabel=False)
-    for ax, wheel, sub, panel in (
-        (axes[1, 0], "right", "1", "(c) right-wheel torque"),
-        (axes[1, 1], "left", "2", "(d) left-wheel torque"),
-    ):
-        _plot_followers(ax, ds, "tau", wheel=wheel)
-        _label_axes(ax, ds, rf"$\tau_{{{sub},j}}$ [N m]", panel, xlabel=False)
-    for ax, (v, w), ylabel, panel in (
-        (
-            axes[2, 0],
-            ("a_hat_v", "a_hat_w"),
-            r"$\hat a_v$ [m/s], $\hat a_\omega$ [rad/s]",
-            "(e) attack-bound estimates",
-        ),
-        (
-            axes[2, 1],
-            ("attack_v", "attack_w"),
-            r"$a_v$ [m/s], $a_\omega$ [rad/s]",
-            "(f) applied attack signals",
-        ),
-    ):
-        _plot_followers(ax, ds, v)
-        _plot_followers(ax, ds, w, linestyle="--", label=False)
-        _label_axes(ax, ds, ylabel, panel)
-    pulses = _pulse_times(ds)
-    for ax in axes.ravel():
-        for k, tp in enumerate(pulses):
-            ax.axvline(
+    if isinstance(ax, Axes):
+        raise PlotError("impulse_attacks: six panels of four units do not overlay on one Axes; "
+                        "pass six Axes (or none)")  # fmt: skip
+    panels = [
+        Panel(_followers_of("e1"), "$e_{1,j}$ [m]", "(a) distance errors", ""),
+        Panel(_followers_of("e2"), "$e_{2,j}$ [rad]", "(b) angle errors", ""),
+        Panel(_followers_of("tau", wheel="right"), r"$\tau_{1,j}$ [N m]",
+              "(c) right-wheel torque", ""),
+        Panel(_followers_of("tau", wheel="left"), r"$\tau_{2,j}$ [N m]",
+              "(d) left-wheel torque", ""),
+        Panel(_two_channels("a_hat_v", "a_hat_w"), r"$\hat a_v$ [m/s], $\hat a_\omega$ [rad/s]",
+              "(e) attack-bound estimates", ""),
+        Panel(_two_channels("attack_v", "attack_w"), r"$a_v$ [m/s], $a_\omega$ [rad/s]",
+              "(f) applied attack signals", ""),
+    ]  # fmt: skip
+    proxies = [
+        _style_proxy("v channel (solid)"),
+        _style_proxy(r"$\omega$ channel (dashed)", "--"),
+    ]
+    if ax is None:
+        fig, grid = _new_figure(3, 2, (11.0, 9.0))
+        axes = list(grid.ravel())
+    else:
+        axes, _ = _target_axes(ax, len(panels), "impulse_attacks")
+    for k, (a, p) in enumerate(zip(axes, panels, strict=True)):
+        p.draw(a, ds, "-", True)
+        _label_axes(a, ds, p.ylabel, p.caption, xlabel=ax is not None or k >= 4)
+    for a in axes:
+        for k, tp in enumerate(_pulse_times(ds)):
+            a.axvline(
                 tp,
                 color="0.5",
                 lw=0.8,
@@ -380,21 +506,20 @@ def plot_impulse_panels(ds: xr.Dataset) -> Figure:
                 zorder=0,
                 label="attack pulse onset" if k == 0 else None,
             )
-    proxies = [
-        _style_proxy("v channel (solid)"),
-        _style_proxy(r"$\omega$ channel (dashed)", "--"),
-    ]
-    return _finish(fig, ds, "Fig. 8 impulse attacks", proxies)
+    if ax is None:
+        return _finish(fig, ds, "Fig. 8 impulse attacks", proxies)
+    axes[0].legend(handles=[*axes[0].get_legend_handles_labels()[0], *proxies], fontsize="small")
+    return axes[0].get_figure()
 
 
 FIGURES: dict[str, Callable[[xr.Dataset], Figure]] = {
-    "fig3_trajectories": plot_trajectories,
-    "fig4_formation_errors": plot_formation_errors,
-    "fig5_torques": plot_torques,
-    "fig6_attack_estimates": plot_attack_estimates,
-    "fig7_rbf_outputs": plot_rbf_outputs,
+    "fig3_trajectories": trajectories,
+    "fig4_formation_errors": formation_errors,
+    "fig5_torques": torques,
+    "fig6_attack_estimates": attack_estimates,
+    "fig7_rbf_outputs": rbf_outputs,
 }
-IMPULSE_FIGURE = ("fig8_impulse", plot_impulse_panels)
+IMPULSE_FIGURE = ("fig8_impulse", impulse_attacks)
 
 
 def write_figures(

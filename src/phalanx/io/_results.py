@@ -16,6 +16,7 @@ import xarray as xr
 
 from .. import __version__
 from .._disturbances import WHEELS
+from .._errors import ResultError
 from ..network._attacks import FIELDS
 from ..scenario._build import BuiltScenario
 from ..scenario._load import scenario_to_toml
@@ -147,3 +148,24 @@ def load(path: str | os.PathLike) -> xr.Dataset:
     """Read a result written by `save` (fully into memory; the file is closed)."""
     with xr.open_dataset(path, engine="h5netcdf") as ds:
         return ds.load()
+
+
+# what every reader of a result needs (docs/results.md); checked by open_result
+REQUIRED = ("x", "y", "theta", "leader")
+
+
+def open_result(path: str | os.PathLike) -> xr.Dataset:
+    """A result written by `save` or `phalanx run`, read into memory (the file is closed).
+    Raises ResultError if the file is missing, unreadable or not a phalanx result."""
+    path = Path(path)
+    if not path.is_file():
+        raise ResultError(f"{str(path)!r}: no such result file")
+    try:
+        ds = load(path)
+    except (OSError, ValueError) as exc:
+        raise ResultError(f"{str(path)!r} is not a phalanx result (NetCDF): {exc}") from None
+    missing = [v for v in REQUIRED if v not in ds.variables]
+    if missing or "time" not in ds.dims:
+        what = ", ".join(missing) if missing else "time axis"
+        raise ResultError(f"{str(path)!r} is not a phalanx result: it has no {what}")
+    return ds

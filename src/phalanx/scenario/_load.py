@@ -3,10 +3,14 @@ problem reported at once as `file: key.path: message`, never as a traceback."""
 
 from __future__ import annotations
 
+import copy
 import math
+import os
 import tomllib
+from collections.abc import Mapping, Sequence
 from importlib import resources
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pydantic
@@ -27,6 +31,12 @@ def bundled_names() -> list[str]:
     return sorted(
         p.name[: -len(".toml")] for p in bundled_dir().iterdir() if p.name.endswith(".toml")
     )
+
+
+def bundled_scenarios() -> dict[str, str]:
+    """The scenarios that ship with phalanx: {name: one-line description}; any name loads
+    with `load_scenario(name)`."""
+    return {name: bundled_description(name) for name in bundled_names()}
 
 
 def bundled_description(name: str) -> str:
@@ -142,28 +152,51 @@ def _switches_kind(parts: list, node, value) -> bool:
     )
 
 
-def load_scenario(name_or_path: str, overrides: list[str] | None = None) -> Scenario:
-    """Read, override and validate; raises ScenarioError listing every problem."""
-    source, text = resolve_source(name_or_path)
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(source, [Problem("", f"is not valid TOML: {exc}")]) from None
+Overrides = Mapping[str, Any] | Sequence[str] | str | None
+
+
+def load_scenario(source: str | os.PathLike | Mapping[str, Any], set: Overrides = None) -> Scenario:
+    """A validated scenario from a TOML file, a bundled scenario's name or a mapping of the
+    file's tables, with `set` overrides applied first: a mapping of key paths to values
+    (`{"sim.t_final": 20, "formation.edges[0].l_d": 2.5}`) or `--set` strings
+    (`["sim.t_final=20"]`, the value read as TOML). Raises ScenarioError listing every
+    problem with its file and key path."""
+    if isinstance(source, Mapping):
+        name, data = str(source.get("name", "<scenario>")), copy.deepcopy(dict(source))
+    else:
+        name, text = resolve_source(os.fspath(source))
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as exc:
+            raise ScenarioError(name, [Problem("", f"is not valid TOML: {exc}")]) from None
     if not data:
-        raise ScenarioError(source, [Problem("", "is empty")])
+        raise ScenarioError(name, [Problem("", "is empty")])
+    return validate_scenario(with_overrides(data, set, name), name)
+
+
+def with_overrides(data: dict, overrides: Overrides, source: str) -> dict:
+    """`data` with `overrides` applied (see load_scenario); a bad key is a ScenarioError."""
     try:
-        parsed = [parse_override(o) for o in overrides or []]
-        data = apply_overrides(data, parsed)
+        if isinstance(overrides, Mapping):
+            pairs = [(str(k), v) for k, v in overrides.items()]
+            for key, _ in pairs:
+                _split_path(key)
+        else:
+            texts = [overrides] if isinstance(overrides, str) else list(overrides or [])
+            pairs = [parse_override(o) for o in texts]
+        return apply_overrides(data, pairs)
     except ValueError as exc:
         raise ScenarioError(source, [Problem("", str(exc))]) from None
-    return validate_scenario(data, source)
 
 
 def validate_scenario(data: dict, source: str = "<scenario>") -> Scenario:
+    """The Scenario of `data` (the file's tables); `source` names it in errors and is kept."""
     try:
-        return Scenario.model_validate(data)
+        scn = Scenario.model_validate(data)
     except pydantic.ValidationError as exc:
         raise ScenarioError(source, problems_from(exc, Scenario)) from None
+    scn._source = source
+    return scn
 
 
 def scenario_to_toml(scenario: Scenario) -> str:
@@ -184,7 +217,7 @@ def resolve(scenario: Scenario) -> Scenario:
     changed = _resolve_params(scenario, data)
     changed |= _resolve_signals(scenario, data)
     changed |= _resolve_path(scenario, data)
-    return validate_scenario(data, scenario.name) if changed else scenario
+    return validate_scenario(data, scenario._source) if changed else scenario
 
 
 def rng_for(seed: int, *labels: int | str) -> np.random.Generator:

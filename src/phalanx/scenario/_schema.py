@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import typing
+from collections.abc import Mapping, Sequence
 from typing import Annotated, Any, Literal
 
 import pydantic
@@ -380,6 +381,35 @@ class Scenario(Strict):
     formation: FormationSpec
     attacks: list[AttackSpec] = Field(default_factory=list)
     disturbances: list[DisturbanceSpec] = Field(default_factory=list)
+    _source: str = pydantic.PrivateAttr(default="<scenario>")  # the file it was read from
+
+    def __eq__(self, other: object) -> bool:
+        """Equal keys and values; where a scenario was read from is not part of it."""
+        if not isinstance(other, Scenario):
+            return NotImplemented
+        return self.__dict__ == other.__dict__
+
+    def replace(self, changes: Mapping[str, Any] | Sequence[str]) -> Scenario:
+        """A validated copy with `changes` applied: a mapping of key paths to values
+        (`{"controller.k1": 10, "robots[1].plant": "kinematic"}`) or `--set` strings
+        (`["controller.k1=10"]`). Raises ScenarioError naming the key of a bad value."""
+        from ._load import validate_scenario, with_overrides
+
+        data = self.model_dump(mode="python", by_alias=True, exclude_none=True)
+        return validate_scenario(with_overrides(data, changes, self._source), self._source)
+
+    def to_toml(self) -> str:
+        """The fully resolved scenario (defaults filled in, random quantities drawn) as TOML,
+        which re-runs bit for bit."""
+        from ._load import scenario_to_toml
+
+        return scenario_to_toml(self)
+
+    def resolved(self) -> Scenario:
+        """The same scenario with plain numbers only (see to_toml)."""
+        from ._load import resolve
+
+        return resolve(self)
 
     @model_validator(mode="after")
     def _consistent(self):

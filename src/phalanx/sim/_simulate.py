@@ -133,7 +133,7 @@ def solve_chunk(loop, y0, t0, t1, ts, settings, guards) -> ChunkOutput:
     A pure, jit-compiled function of its array inputs and differentiable in reverse mode (diffrax's
     checkpointed adjoint): `jax.grad` of a cost of `record` with respect to any leaf of `loop`
     (gains, robot parameters, attack amplitudes) or of `y0` is exact for the steps taken
-    (tests/sim/test_gradients.py). `simulate` chains chunks on the host and is not traceable.
+    (tests/sim/test_gradients.py). `integrate` chains chunks on the host and is not traceable.
 
     The solver sees the state as one flat vector: on a pytree, every stage of a Runge-Kutta step
     would update each leaf separately, and on XLA's CPU backend each update is a kernel of its own.
@@ -217,7 +217,7 @@ def sample_times(t_final: float, rate: float) -> np.ndarray:
     return ts if ts[-1] >= t_final - 1e-12 else np.append(ts, t_final)
 
 
-def simulate(
+def integrate(
     loop: ClosedLoop,
     y0: FleetState,
     t_final: float,

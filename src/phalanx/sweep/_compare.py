@@ -1,288 +1,138 @@
 """`phalanx compare`: the same scenario (same seed, same attack and disturbance realisation)
-run once per controller kind, every follower switched to that kind by the ordinary override
-mechanism (`--set 'controller={kind="..."}'`), then one metrics table, overlay figures and a
-report.
+run once per controller kind, every follower switched to that kind: a one-axis sweep over
+`controller`, each run simulated in this process with its full result kept.
 
     DIR/<kind>/result.nc, DIR/<kind>/scenario.toml   each run (re-runnable bit for bit)
     DIR/metrics.csv                                  one row per controller x follower, plus
                                                      formation rows robot = "mean", "max"
-    DIR/compare_*.png                                overlays (plots_compare.py)
+    DIR/compare_*.png                                overlays (io/_compare_figures.py)
     DIR/report.md                                    tables, figure links, measured findings
 
-Nothing here knows a controller's internals: it reads results (metrics.py) only.
+Nothing here knows a controller's internals: the tables and the report read results only
+(analysis/_report.py).
 """
 
 from __future__ import annotations
 
-import math
-from collections.abc import Callable, Mapping, Sequence
+import os
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import pandas as pd
 import xarray as xr
 
-from ..analysis._metrics import COMPARISON_COLUMNS, comparison_table, formation_summary
+from .. import _registry
+from .._config import float64
+from .._errors import Problem, ScenarioError, SimulationError
+from .._progress import group_bars
+from ..analysis._report import findings, metrics_frame, report_markdown
+from ..io._results import save
+from ..scenario._load import load_scenario
+from ..scenario._problems import did_you_mean
+from ..scenario._schema import Scenario
+from ._spec import SweepPlan, plan_grid, run_scenario
 
 DEFAULT_CONTROLLERS = ("secure", "dsc-rbfn", "kinematic", "exact-model", "sliding-mode")
-CHATTER_THRESHOLD = 0.1  # HF power fraction of tau above which a follower is said to chatter
-
-# the columns of the printed / report tables (all are in metrics.csv)
-SUMMARY_COLUMNS = ("rms_e1", "rms_e2", "peak_e1", "peak_e2", "settle_e1", "settle_e2",
-                   "ub_e1", "ub_e2", "effort", "peak_tau", "tv_tau", "hf_tau", "a_hat_v_ratio",
-                   "a_hat_w_ratio")  # fmt: skip
-
-
-def controller_overrides(scenario, kind: str) -> list[str]:
-    """`--set` overrides that give every follower of `scenario` the controller `kind` with
-    that kind's defaults: the scenario-wide table replaced, per-robot overrides cleared."""
-    out = [f'controller={{kind="{kind}"}}']
-    out += [f"robots[{k}].controller={{}}" for k, r in enumerate(scenario.robots) if r.controller]
-    return out
-
-
-def run_controller(
-    scenario: str,
-    kind: str,
-    out_dir: Path,
-    overrides: Sequence[str] = (),
-    on_progress: Callable[[float], None] | None = None,
-) -> xr.Dataset:
-    """Run `scenario` (+ `overrides`) with every follower on `kind`; save the result and the
-    resolved scenario in `out_dir`; return the result Dataset (status "failed" on failure)."""
-    from ..io._results import save, to_dataset
-    from ..scenario._build import build
-    from ..scenario._load import load_scenario, scenario_to_toml
-    from ..sim._simulate import simulate
-
-    base = load_scenario(scenario, list(overrides))
-    scn = load_scenario(scenario, [*overrides, *controller_overrides(base, kind)])
-    built = build(scn)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "scenario.toml").write_text(scenario_to_toml(scn))
-    traj = simulate(
-        built.loop, built.y0, built.t_final, built.sample_rate,
-        built.settings, built.guards, on_progress=on_progress,
-    )  # fmt: skip
-    ds = to_dataset(built, traj)
-    save(ds, out_dir / "result.nc")
-    return ds
-
-
-def metrics_frame(results: Mapping[str, xr.Dataset], **kwargs) -> pd.DataFrame:
-    """One row per (controller, follower) and per (controller, "mean"/"max" over followers);
-    columns: controller, robot (str), status, then every metric of `comparison_table`."""
-    frames = []
-    for name, ds in results.items():
-        table = comparison_table(ds, **kwargs)
-        per = table.to_dataframe().reset_index()
-        per["robot"] = per["robot"].astype(int).astype(str)
-        summ = (
-            formation_summary(table).to_dataframe().reset_index().rename(columns={"stat": "robot"})
-        )
-        df = pd.concat([per, summ], ignore_index=True)
-        df.insert(0, "controller", name)
-        df.insert(2, "status", ds.attrs.get("status", "ok"))
-        frames.append(df)
-    return pd.concat(frames, ignore_index=True)
-
-
-def _fmt(x) -> str:
-    if isinstance(x, str):
-        return x
-    if x is None or (isinstance(x, float) and math.isnan(x)):
-        return "-"
-    ax = abs(x)
-    if ax >= 1e4:
-        return f"{x:.3g}"
-    if ax >= 100:
-        return f"{x:.0f}"
-    if ax >= 1:
-        return f"{x:.2f}"
-    return f"{x:.4f}"
-
-
-def column_label(col: str, markdown: bool = False) -> str:
-    label, unit = COMPARISON_COLUMNS[col]
-    text = f"{label} [{unit}]" if unit != "1" else label
-    return text.replace("|", "\\|") if markdown else text
-
-
-def markdown_table(df: pd.DataFrame, columns: Sequence[str], keys=("controller", "robot")) -> str:
-    head = [*keys, *(column_label(c, markdown=True) for c in columns)]
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for _, row in df.iterrows():
-        cells = [str(row[k]) for k in keys] + [_fmt(row[c]) for c in columns]
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines)
-
-
-def findings(results: Mapping[str, xr.Dataset], frame: pd.DataFrame, t_start: float) -> str:
-    """The measured findings paragraph of the report (numbers from `frame`)."""
-    per = frame[~frame.robot.isin(["mean", "max"])]
-    form = frame[frame.robot == "mean"].set_index("controller")
-    parts = []
-    if "secure" in results:
-        s = per[per.controller == "secure"]
-        parts.append(
-            "With the paper's gains the secure controller's attack-bound estimates grow far "
-            f"above the true attack bound: max a_hat_v = {s.a_hat_v_max.max():.2f} m/s "
-            f"({s.a_hat_v_ratio.min():.1f}-{s.a_hat_v_ratio.max():.1f} x max|a_v| = "
-            f"{s.a_v_bound.max():.2f}) and max a_hat_w = {s.a_hat_w_max.max():.2f} rad/s "
-            f"({s.a_hat_w_ratio.max():.1f} x max|a_w| = {s.a_w_bound.max():.2f})."
-        )
-        ds = results["secure"]
-        chat = s[s.hf_tau > CHATTER_THRESHOLD]
-        calm = s[s.hf_tau <= CHATTER_THRESHOLD]
-        if len(chat):
-            items = []
-            for _, r in chat.iterrows():
-                w = ds.sel(robot=int(r.robot), time=slice(t_start, None))
-                items.append(
-                    f"follower {r.robot}: {100 * r.hf_tau:.0f} % of the torque power above 1 Hz, "
-                    f"peak at {r.f_tau:.2f} Hz, torque total variation {r.tv_tau:.0f} N m/s, "
-                    f"tau in [{float(w.tau.min()):.0f}, {float(w.tau.max()):.0f}] N m, "
-                    f"omega in [{float(w.omega.min()):.2f}, {float(w.omega.max()):.2f}] rad/s"
-                )
-            calm_txt = (
-                f" (the other followers: {100 * calm.hf_tau.max():.1f} % and at most "
-                f"{calm.tv_tau.max():.0f} N m/s)"
-                if len(calm)
-                else ""
-            )
-            parts.append(
-                f"They drive a bounded high-frequency oscillation (t >= {t_start:g} s) on "
-                + "; ".join(items)
-                + calm_txt
-                + "."
-            )
-        elif s.hf_tau.isna().all():
-            parts.append(
-                "Whether a follower chatters is undetermined: the window after "
-                f"t = {t_start:g} s is too short to resolve frequencies below 1 Hz."
-            )
-        else:
-            parts.append(
-                f"No follower chatters (HF torque power <= {100 * CHATTER_THRESHOLD:.0f} %, "
-                f"max {100 * s.hf_tau.max():.1f} %)."
-            )
-        parts.append(
-            f"The formation errors stay small: RMS e1 <= {s.rms_e1.max():.4f} m, RMS e2 <= "
-            f"{s.rms_e2.max():.4f} rad, ultimate bounds {s.ub_e1.max():.4f} m / "
-            f"{s.ub_e2.max():.4f} rad."
-        )
-    ref = "secure" if "secure" in form.index else None
-    others = []
-    for name, r in form.iterrows():
-        if name == ref:
-            continue
-        txt = f"{name}: RMS e1 {r.rms_e1:.4f} m, RMS e2 {r.rms_e2:.4f} rad"
-        if ref is not None and form.loc[ref].rms_e1 > 0:
-            txt += (
-                f" ({r.rms_e1 / form.loc[ref].rms_e1:.2g} x / "
-                f"{r.rms_e2 / form.loc[ref].rms_e2:.2g} x secure)"
-            )
-        txt += f", HF torque power {100 * r.hf_tau:.1f} %"
-        st = results[name].attrs.get("status", "ok")
-        if st != "ok":
-            txt += f" [run {st}: {results[name].attrs.get('failure', '')}]"
-        others.append(txt)
-    if others:
-        parts.append(f"Mean over followers, t >= {t_start:g} s: " + "; ".join(others) + ".")
-    return " ".join(parts)
 
 
 @dataclass(frozen=True)
 class Comparison:
+    """What `compare` measured: each controller's result, the metrics table (metrics.csv), the
+    findings paragraph and report.md's text, and the files written (none without `out`)."""
+
     results: dict[str, xr.Dataset]
     frame: pd.DataFrame
     findings: str
+    report_markdown: str
     figures: list[Path]
-    report: Path
-    csv: Path
+    report: Path | None
+    csv: Path | None
 
 
-def write_report(
-    out: Path,
-    scenario_name: str,
-    results: Mapping[str, xr.Dataset],
-    frame: pd.DataFrame,
-    figures: Sequence[Path],
-    text: str,
-    t_start: float,
-) -> Path:
-    form = frame[frame.robot == "mean"]
-    worst = frame[frame.robot == "max"]
-    per = frame[~frame.robot.isin(["mean", "max"])]
-    first = next(iter(results.values()))
-    lines = [
-        f"# Controller comparison: {scenario_name}",
-        "",
-        f"Same scenario, seed and attack realisation for every controller; "
-        f"{float(first.time[-1]):g} s. Tracking and chattering metrics over t >= {t_start:g} s; "
-        "settling to |e| <= 0.05 over the whole run (- : not settled, i.e. not inside the band "
-        "over the last quarter of the run); ultimate bound = max |e| over the last "
-        "quarter of the run; effort and peak torque over the whole run. Formulas: "
-        "docs/results.md (Metrics). All metrics of every follower: `metrics.csv`.",
-        "",
-        "Runs: "
-        + ", ".join(f"`{n}/result.nc` ({ds.attrs.get('status')})" for n, ds in results.items()),
-        "",
-        "## Findings",
-        "",
-        text,
-        "",
-        "## Formation (mean over followers)",
-        "",
-        markdown_table(form, SUMMARY_COLUMNS, keys=("controller",)),
-        "",
-        "## Formation (worst follower)",
-        "",
-        markdown_table(worst, SUMMARY_COLUMNS, keys=("controller",)),
-        "",
-        "## Per follower",
-        "",
-        markdown_table(per, SUMMARY_COLUMNS),
-        "",
-        "## Figures",
-        "",
-    ]
-    lines += [f"![{p.stem}]({p.name})" for p in figures]
-    path = out / "report.md"
-    path.write_text("\n".join(lines) + "\n")
-    return path
+def controller_plan(scenario: Scenario, kinds: Sequence[str]) -> SweepPlan:
+    """The one-axis sweep of a comparison: `controller` = each kind with its defaults (the
+    scenario-wide table replaced), every robot's own controller table cleared."""
+    known = _registry.controllers.names()
+    unknown = [k for k in kinds if k not in known]
+    if not kinds or unknown or len(set(kinds)) != len(kinds):
+        what = (
+            "no controller given"
+            if not kinds
+            else "a kind is listed twice"
+            if not unknown
+            else "; ".join(f"unknown kind {k!r}{did_you_mean(k, known)}" for k in unknown)
+        )
+        raise ScenarioError(
+            scenario._source, [Problem("controller", f"{what} (known: {', '.join(known)})")]
+        )
+    clear = [f"robots[{k}].controller={{}}" for k, r in enumerate(scenario.robots) if r.controller]
+    return plan_grid(
+        scenario, {"controller": [{"kind": k} for k in kinds]}, set=clear, name=scenario.name
+    )
 
 
+@float64
 def compare(
-    scenario: str,
+    scenario: Scenario | str | os.PathLike,
     controllers: Sequence[str] = DEFAULT_CONTROLLERS,
-    out: Path = Path("runs/compare"),
-    overrides: Sequence[str] = (),
+    *,
+    out: str | os.PathLike | None = None,
     t_start: float = 10.0,
-    on_start: Callable[[str], None] | None = None,
-    on_progress: Callable[[str, float], None] | None = None,
     figures: bool = True,
+    progress: bool | Callable[[str, float], None] = False,
 ) -> Comparison:
-    """Run every controller, then write metrics.csv, the overlay figures and report.md."""
-    from ..scenario._load import load_scenario
+    """Run `scenario` once per controller kind (same seed, attacks and disturbances; every
+    follower on that kind with its defaults) and measure them against each other.
 
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    name = load_scenario(scenario, list(overrides)).name
+    Every run is validated before any is simulated. A run that stops early is kept with
+    status "failed" (its samples up to then) and the others go on. With `out`, writes each run
+    (`<kind>/result.nc`, `<kind>/scenario.toml`), metrics.csv, the overlay figures and
+    report.md there. `progress=True` shows one bar per controller on stderr."""
+    scn = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    kinds = list(controllers)
+    plan = controller_plan(scn, kinds)
+    folder = Path(out) if out is not None else None
+    if folder is not None:
+        folder.mkdir(parents=True, exist_ok=True)
     results: dict[str, xr.Dataset] = {}
-    for kind in controllers:
-        if on_start is not None:
+    with group_bars(kinds, progress) as (on_start, on_progress):
+        for run, kind in enumerate(kinds):
             on_start(kind)
-        cb = None if on_progress is None else (lambda f, k=kind: on_progress(k, f))
-        results[kind] = run_controller(scenario, kind, out / kind, overrides, on_progress=cb)
+            results[kind] = _run(
+                run_scenario(plan, run), kind, folder, lambda f, k=kind: on_progress(k, f)
+            )
     frame = metrics_frame(results, t_start=t_start)
-    csv = out / "metrics.csv"
-    frame.to_csv(csv, index=False)
-    figs: list[Path] = []
-    if figures:
-        from ..io._compare_figures import write_compare_figures
-
-        figs = write_compare_figures(results, out)
     text = findings(results, frame, t_start)
-    report = write_report(out, name, results, frame, figs, text, t_start)
-    return Comparison(results, frame, text, figs, report, csv)
+    figs: list[Path] = []
+    csv = report = None
+    if folder is not None:
+        csv = folder / "metrics.csv"
+        frame.to_csv(csv, index=False)
+        if figures:
+            from ..io._compare_figures import write_compare_figures
+
+            figs = write_compare_figures(results, folder)
+    markdown = report_markdown(scn.name, results, frame, figs, text, t_start)
+    if folder is not None:
+        report = folder / "report.md"
+        report.write_text(markdown)
+    return Comparison(results, frame, text, markdown, figs, report, csv)
+
+
+def _run(scn: Scenario, kind: str, folder: Path | None, on_progress) -> xr.Dataset:
+    """One controller's run (its result with status "failed" if it stopped early), written to
+    folder/<kind>/ when there is a folder."""
+    from .._simulation import build, simulate
+
+    built = build(scn)
+    if folder is not None:
+        (folder / kind).mkdir(parents=True, exist_ok=True)
+        (folder / kind / "scenario.toml").write_text(scn.to_toml())
+    try:
+        ds = simulate(built, progress=on_progress)
+    except SimulationError as exc:
+        ds = exc.dataset
+    if folder is not None:
+        save(ds, folder / kind / "result.nc")
+    return ds

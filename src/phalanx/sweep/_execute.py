@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import xarray as xr
 
-from .._config import set_process_defaults
+from .._config import float64, set_process_defaults
 
 
 @dataclass(frozen=True)
@@ -34,6 +34,7 @@ class ChunkJob:
     full_series: frozenset[int] = field(default_factory=frozenset)
     full_series_failed: bool = False
     batch_width: int = 1
+    plugins: tuple = ()  # (registry, kind, implementation, options, build) registered here
 
 
 @dataclass
@@ -44,12 +45,19 @@ class ChunkResult:
     seconds: float
 
 
-def _ensure_worker_setup() -> None:
-    """On a worker: XLA single threaded (if JAX is not initialised yet), float64, the cache."""
+def _ensure_worker_setup(plugins: tuple = ()) -> None:
+    """On a worker: XLA single threaded (if JAX is not initialised yet), the compilation cache,
+    and the kinds the sweep's own process registered (a worker starts without them; installed
+    plug-ins load by entry point there as anywhere)."""
     set_process_defaults()
-    import phalanx
+    from .. import _registry
+    from .._config import enable_compilation_cache
 
-    phalanx.enable_compilation_cache()
+    enable_compilation_cache()
+    for what, name, implementation, options, build in plugins:
+        registry = getattr(_registry, what)
+        if registry.get(name) is None:
+            registry.register(name, implementation, options, build)
 
 
 def trace_times(t_final: float, rate: float) -> np.ndarray:
@@ -57,87 +65,133 @@ def trace_times(t_final: float, rate: float) -> np.ndarray:
     return np.arange(n + 1) / rate
 
 
-def run_chunk(job: ChunkJob) -> ChunkResult:
-    _ensure_worker_setup()
-    from ..analysis._metrics import run_metrics
-    from ..io._results import to_dataset
+@dataclass
+class _Collected:
+    """What a chunk keeps of its runs, filled run by run (row k = the chunk's k-th run)."""
+
+    job: ChunkJob
+    status: list[str]
+    error: list[str]
+    metrics: dict[str, np.ndarray]  # (runs, followers) each
+    steps: np.ndarray
+    trace_t: np.ndarray | None = None
+    traces: dict[str, np.ndarray] = field(default_factory=dict)  # (runs, trace_time, followers)
+    full: dict[int, xr.Dataset] = field(default_factory=dict)
+
+    @classmethod
+    def empty(cls, job: ChunkJob) -> _Collected:
+        n, n_f = len(job.runs), len(job.follower_ids)
+        return cls(
+            job=job,
+            status=["ok"] * n,
+            error=[""] * n,
+            metrics={m: np.full((n, n_f), np.nan) for m in job.metrics},
+            steps=np.zeros(n, np.int64),
+        )
+
+    def start_traces(self, t_final: float) -> None:
+        job = self.job
+        if job.trace_vars:
+            self.trace_t = trace_times(t_final, job.trace_rate)
+            shape = (len(job.runs), len(self.trace_t), len(job.follower_ids))
+            self.traces = {v: np.full(shape, np.nan) for v in job.trace_vars}
+
+    def keep(self, k: int, built, traj) -> None:
+        """Run k's metrics, step count, status, traces and (if asked) full result."""
+        from ..analysis._metrics import run_metrics
+        from ..io._results import to_dataset
+
+        job = self.job
+        ds = to_dataset(built, traj)
+        table = run_metrics(ds, job.metrics, t_start=job.metrics_t_start)
+        order = [list(table.robot.values).index(r) for r in job.follower_ids]
+        for m in job.metrics:
+            self.metrics[m][k] = np.asarray(table[m].values)[order]
+        self.steps[k] = traj.num_steps
+        if traj.failure is not None:
+            self.status[k], self.error[k] = "failed", traj.failure.message(built.robot_ids)
+        if self.trace_t is not None:
+            idx = np.rint(ds.time.values * job.trace_rate)
+            on_grid = np.abs(ds.time.values * job.trace_rate - idx) < 1e-6
+            pos = idx[on_grid].astype(int)
+            pos_ok = pos < len(self.trace_t)
+            for v in job.trace_vars:
+                vals = ds[v].sel(robot=list(job.follower_ids)).values[on_grid]
+                self.traces[v][k, pos[pos_ok]] = vals[pos_ok]
+        run = job.runs[k]
+        if run in job.full_series or (job.full_series_failed and self.status[k] != "ok"):
+            self.full[run] = ds
+
+    def dataset(self) -> xr.Dataset:
+        job = self.job
+        overrides = np.array([json.dumps(list(o)) for o in job.overrides]).astype(str)
+        data = {
+            "status": (("run",), np.array(self.status, dtype="U8")),
+            "error": (("run",), np.array(self.error, dtype=object).astype(str)),
+            "overrides": (("run",), overrides),
+            "cell": (("run",), np.array(job.cells, np.int64)),
+            "num_steps": (("run",), self.steps),
+        }
+        for m in job.metrics:
+            data[m] = (("run", "follower"), self.metrics[m])
+        coords = {"run": np.array(job.runs, np.int64), "follower": np.array(job.follower_ids)}
+        if self.trace_t is not None:
+            coords["trace_time"] = self.trace_t
+            for v in job.trace_vars:
+                data[f"trace_{v}"] = (("run", "trace_time", "follower"), self.traces[v])
+        return xr.Dataset(data, coords=coords)
+
+
+def _build_runs(job: ChunkJob, kept: _Collected) -> dict[int, object]:
+    """Each run's built scenario; a run that does not validate is kept as "invalid"."""
+    from .._errors import ScenarioError
     from ..scenario._build import build
-    from ..scenario._load import ScenarioError
-    from ..sim._batch import simulate_batch, structure_key
     from ._spec import scenario_from
 
-    t_start = time.perf_counter()
-    n, n_f = len(job.runs), len(job.follower_ids)
-    status = ["ok"] * n
-    error = [""] * n
-    metrics = {m: np.full((n, n_f), np.nan) for m in job.metrics}
-    steps = np.zeros(n, np.int64)
     builts: dict[int, object] = {}
     for k, (run, ovr) in enumerate(zip(job.runs, job.overrides, strict=True)):
         try:
             builts[k] = build(scenario_from(job.base_toml, list(ovr), f"run {run}"))
         except ScenarioError as exc:
-            status[k], error[k] = "invalid", exc.render().replace("\n", "; ")
+            kept.status[k], kept.error[k] = "invalid", exc.render().replace("\n", "; ")
         except ValueError as exc:
-            status[k], error[k] = "invalid", f"run {run}: {exc}"
+            kept.status[k], kept.error[k] = "invalid", f"run {run}: {exc}"
+    return builts
+
+
+def _batches(builts: dict[int, object], width: int) -> list[list[int]]:
+    """Runs of one structure (one compiled program) in batches of `width` lanes."""
+    from ..sim._batch import structure_key
+
     groups: dict[str, list[int]] = {}
     for k, b in builts.items():
         key = structure_key(b.loop, b.y0, b.t_final, b.sample_rate, b.settings, b.guards)
         groups.setdefault(key, []).append(k)
-    tt = None
-    if job.trace_vars:
-        t_final = max((b.t_final for b in builts.values()), default=0.0)
-        tt = trace_times(t_final, job.trace_rate)
-        traces = {v: np.full((n, len(tt), n_f), np.nan) for v in job.trace_vars}
-    full: dict[int, xr.Dataset] = {}
-    for members in groups.values():
-        w = job.batch_width
-        for j in range(0, len(members), w):
-            part = members[j : j + w]
-            b0 = builts[part[0]]
-            try:
-                trajs = simulate_batch(
-                    [builts[k].loop for k in part], [builts[k].y0 for k in part],
-                    b0.t_final, b0.sample_rate, b0.settings, b0.guards, width=w,
-                )  # fmt: skip
-            except Exception as exc:  # an engine error must not stop the sweep
-                for k in part:
-                    status[k], error[k] = "failed", f"engine error: {type(exc).__name__}: {exc}"
-                continue
-            for k, traj in zip(part, trajs, strict=True):
-                b = builts[k]
-                ds = to_dataset(b, traj)
-                table = run_metrics(ds, job.metrics, t_start=job.metrics_t_start)
-                order = [list(table.robot.values).index(r) for r in job.follower_ids]
-                for m in job.metrics:
-                    metrics[m][k] = np.asarray(table[m].values)[order]
-                steps[k] = traj.num_steps
-                if traj.failure is not None:
-                    status[k], error[k] = "failed", traj.failure.message(b.robot_ids)
-                if tt is not None:
-                    idx = np.rint(ds.time.values * job.trace_rate)
-                    on_grid = np.abs(ds.time.values * job.trace_rate - idx) < 1e-6
-                    pos = idx[on_grid].astype(int)
-                    pos_ok = pos < len(tt)
-                    for v in job.trace_vars:
-                        vals = ds[v].sel(robot=list(job.follower_ids)).values[on_grid]
-                        traces[v][k, pos[pos_ok]] = vals[pos_ok]
-                run = job.runs[k]
-                if run in job.full_series or (job.full_series_failed and status[k] != "ok"):
-                    full[run] = ds
-    data = {
-        "status": (("run",), np.array(status, dtype="U8")),
-        "error": (("run",), np.array(error, dtype=object).astype(str)),
-        "overrides": (("run",), np.array([json.dumps(list(o)) for o in job.overrides]).astype(str)),
-        "cell": (("run",), np.array(job.cells, np.int64)),
-        "num_steps": (("run",), steps),
-    }
-    for m in job.metrics:
-        data[m] = (("run", "follower"), metrics[m])
-    coords = {"run": np.array(job.runs, np.int64), "follower": np.array(job.follower_ids)}
-    if tt is not None:
-        coords["trace_time"] = tt
-        for v in job.trace_vars:
-            data[f"trace_{v}"] = (("run", "trace_time", "follower"), traces[v])
-    ds_out = xr.Dataset(data, coords=coords)
-    return ChunkResult(job.chunk, ds_out, full, time.perf_counter() - t_start)
+    return [m[j : j + width] for m in groups.values() for j in range(0, len(m), width)]
+
+
+@float64
+def run_chunk(job: ChunkJob) -> ChunkResult:
+    """Build, simulate (batched by structure) and reduce every run of one chunk."""
+    from ..sim._batch import simulate_batch
+
+    _ensure_worker_setup(job.plugins)
+    t_start = time.perf_counter()
+    kept = _Collected.empty(job)
+    builts = _build_runs(job, kept)
+    kept.start_traces(max((b.t_final for b in builts.values()), default=0.0))
+    for part in _batches(builts, job.batch_width):
+        b0 = builts[part[0]]
+        try:
+            trajs = simulate_batch(
+                [builts[k].loop for k in part], [builts[k].y0 for k in part],
+                b0.t_final, b0.sample_rate, b0.settings, b0.guards, width=job.batch_width,
+            )  # fmt: skip
+        except Exception as exc:  # an engine error must not stop the sweep
+            for k in part:
+                kept.status[k] = "failed"
+                kept.error[k] = f"engine error: {type(exc).__name__}: {exc}"
+            continue
+        for k, traj in zip(part, trajs, strict=True):
+            kept.keep(k, builts[k], traj)
+    return ChunkResult(job.chunk, kept.dataset(), kept.full, time.perf_counter() - t_start)

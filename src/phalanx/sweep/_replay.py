@@ -5,12 +5,14 @@ with the store's batch width, padded), so its metrics equal the stored ones bit 
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import xarray as xr
 
+from .._config import float64
 from . import _store as store
 
 
@@ -26,7 +28,11 @@ class Replay:
     stored_error: str
 
 
-def replay(path: Path, run: int) -> Replay:
+@float64
+def replay(path: str | os.PathLike, run: int) -> Replay:
+    """Re-simulate run `run` of a sweep store with its full time series, on the sweep's code
+    path (its batch width), and compare its metrics with the stored ones bit for bit."""
+    path = Path(path)
     from ..analysis._metrics import run_metrics
     from ..io._results import to_dataset
     from ..scenario._build import build

@@ -16,8 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .._config import XLA_SINGLE_THREAD, set_process_defaults
+from .._config import XLA_SINGLE_THREAD, float64, set_process_defaults
 from .._errors import SweepError
+from .._progress import sweep_bar
 from . import _store as store
 from ._execute import ChunkJob, ChunkResult, run_chunk
 from ._spec import SweepPlan
@@ -122,9 +123,21 @@ def _check_resume(out: Path, plan: SweepPlan, attrs_new: dict) -> dict:
     return old
 
 
+def _plugins() -> tuple:
+    """The kinds this process registered itself, for workers that start without them."""
+    from .. import _registry
+
+    return tuple(
+        (what, k.name, k.implementation, k.options, k.build)
+        for what in ("controllers", "plants", "signals")
+        for k in getattr(_registry, what).registered_here()
+    )
+
+
 def jobs_for(plan: SweepPlan, chunks, follower_ids, metrics) -> list[ChunkJob]:
     spec = plan.spec
     tr = spec.traces
+    plugins = _plugins()
     out = []
     for c in chunks:
         runs = tuple(plan.chunk_runs(c))
@@ -143,25 +156,60 @@ def jobs_for(plan: SweepPlan, chunks, follower_ids, metrics) -> list[ChunkJob]:
                 full_series=frozenset(spec.full_series),
                 full_series_failed=spec.full_series_failed,
                 batch_width=spec.batch_width,
+                plugins=plugins,
             )
         )
     return out
 
 
+@float64
 def run_sweep(
     plan: SweepPlan,
-    out: Path,
+    out: str | os.PathLike,
+    *,
     resume: bool = False,
     scheduler: str | None = None,
     workers: int | None = None,
-    on_start: Callable[[int, int], None] | None = None,
-    on_chunk: Callable[[ChunkResult], None] | None = None,
+    progress: bool | Callable[[ChunkResult], None] = False,
 ) -> SweepReport:
-    """Compute every run of `plan` that `out` does not hold yet. `on_start(total, done)` and
-    `on_chunk(result)` drive a progress display."""
+    """Compute every run of `plan` that the store `out` does not hold yet, on a dask
+    LocalCluster (one single-threaded worker process per core, or `workers`), on an existing
+    cluster (`scheduler`, its address) or in this process (`workers=0`). Every chunk is written
+    to the Zarr store as it completes; `resume` continues an interrupted sweep (refused if the
+    sweep file, its base scenario or phalanx changed). `progress=True` shows a bar on stderr; a
+    function is called with each chunk's result instead."""
     t0 = time.perf_counter()
+    out = Path(out)
     follower_ids, metrics = _metric_names(plan)
     attrs = store_attrs(plan, follower_ids, metrics)
+    _open_store(out, plan, attrs, resume)
+    done = store.completed_chunks(out)
+    pending = [c for c in range(plan.n_chunks) if c not in done]
+    done_runs = sum(len(plan.chunk_runs(c)) for c in done)
+    jobs = jobs_for(plan, pending, follower_ids, metrics)
+    computed = failed = 0
+    errors: list[str] = []
+    with sweep_bar(plan.spec.name, progress) as (on_start, on_chunk):
+        on_start(plan.n_runs, done_runs)
+
+        def accept(res: ChunkResult) -> None:
+            nonlocal computed, failed
+            store.write_chunk(out, res.chunk, res.data, res.full)
+            computed += res.data.sizes["run"]
+            failed += int(np.sum(res.data.status.values != "ok"))
+            on_chunk(res)
+
+        if workers == 0 and scheduler is None:
+            set_process_defaults()
+            for job in jobs:
+                accept(run_chunk(job))
+        elif jobs:
+            _run_dask(jobs, accept, errors, scheduler, workers)
+    return SweepReport(plan.n_runs, done_runs, computed, failed, errors, time.perf_counter() - t0)
+
+
+def _open_store(out: Path, plan: SweepPlan, attrs: dict, resume: bool) -> None:
+    """Create the store, or check that an existing one is this sweep's and may be resumed."""
     if store.is_store(out):
         if not resume:
             raise SweepRefused(
@@ -176,30 +224,6 @@ def run_sweep(
                 f"{str(out)!r} exists and is not a sweep store; choose another --out"
             )
         store.create(out, attrs)
-    done = store.completed_chunks(out)
-    pending = [c for c in range(plan.n_chunks) if c not in done]
-    done_runs = sum(len(plan.chunk_runs(c)) for c in done)
-    if on_start is not None:
-        on_start(plan.n_runs, done_runs)
-    jobs = jobs_for(plan, pending, follower_ids, metrics)
-    computed = failed = 0
-    errors: list[str] = []
-
-    def accept(res: ChunkResult) -> None:
-        nonlocal computed, failed
-        store.write_chunk(out, res.chunk, res.data, res.full)
-        computed += res.data.sizes["run"]
-        failed += int(np.sum(res.data.status.values != "ok"))
-        if on_chunk is not None:
-            on_chunk(res)
-
-    if workers == 0 and scheduler is None:
-        set_process_defaults()
-        for job in jobs:
-            accept(run_chunk(job))
-    elif jobs:
-        _run_dask(jobs, accept, errors, scheduler, workers)
-    return SweepReport(plan.n_runs, done_runs, computed, failed, errors, time.perf_counter() - t0)
 
 
 def _run_dask(jobs, accept, errors, scheduler, workers) -> None:

@@ -8,17 +8,21 @@ fixed `set`, the run's grid values, its random draws). The draws of run i depend
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import itertools
 import json
 import math
+import os
 import tomllib
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
 import pydantic
+import tomli_w
 from pydantic import Field, model_validator
 
 from .._errors import Problem, ScenarioError, SweepError
@@ -255,8 +259,9 @@ def _overlaps(grid_key: str, grid_values: list, random_key: str) -> bool:
     return False
 
 
-def load_sweep(path: str | Path) -> SweepPlan:
-    """Read, validate and expand a sweep file; raises SweepError listing every problem."""
+def load_sweep(path: str | os.PathLike) -> SweepPlan:
+    """Read, validate and expand a sweep file (docs/sweeps.md); raises SweepError listing every
+    problem."""
     path = Path(path)
     try:
         text = path.read_text()
@@ -266,12 +271,69 @@ def load_sweep(path: str | Path) -> SweepPlan:
 
 
 def plan_from_text(text: str, source: str, folder: Path) -> SweepPlan:
+    """The plan of a sweep file's text; `folder` is where a relative `base` path starts."""
+    spec = _validated_spec(_toml(text, source), source)
+    base_ref = spec.base
+    if not Path(base_ref).is_absolute() and (folder / base_ref).is_file():
+        base_ref = str(folder / base_ref)
     try:
-        data = tomllib.loads(text)
+        base_source, base_text = resolve_source(base_ref)
+        base_data = tomllib.loads(base_text)
+    except ScenarioError as exc:
+        raise SweepError(f"{source}: base: " + exc.render().replace("\n", "\n  ")) from None
+    except tomllib.TOMLDecodeError as exc:
+        raise SweepError(f"{source}: base: {base_ref} is not valid TOML: {exc}") from None
+    return plan_sweep(spec, base_data, base_source, source, text)
+
+
+def plan_grid(
+    base: Scenario,
+    grid: Mapping[str, list],
+    set: Sequence[str] = (),
+    name: str = "sweep",
+) -> SweepPlan:
+    """The plan of a grid over an in-memory scenario (no random draws): what `compare` runs,
+    a one-axis grid over `controller`."""
+    spec = SweepSpec(name=name, base=base._source, set=list(set), grid=dict(grid))
+    text = tomli_w.dumps(spec.model_dump(exclude_none=True))  # what the fingerprint covers
+    data = base.model_dump(mode="python", by_alias=True, exclude_none=True)
+    return plan_sweep(spec, data, base._source, base._source, text)
+
+
+def plan_sweep(
+    spec: SweepSpec, base_data: dict, base_source: str, source: str, text: str
+) -> SweepPlan:
+    """Expand `spec` on the base scenario's file data (unresolved: `set` applies before any
+    draw); every grid value and the first run of each cell are validated here."""
+    base_scn = _base_scenario(spec, base_data, base_source, source)
+    base_toml = scenario_to_toml(base_scn)
+    grid_keys = tuple(spec.grid)
+    problems = _grid_key_problems(grid_keys, source)
+    random_keys, random_problems = _random_keys(spec, tomllib.loads(base_toml), source)
+    problems += random_problems
+    plan = SweepPlan(
+        spec=spec, text=text, source=source, base_toml=base_toml, base_scenario=base_scn,
+        grid_keys=grid_keys, cells=tuple(itertools.product(*(spec.grid[k] for k in grid_keys))),
+        random_keys=tuple(random_keys),
+    )  # fmt: skip
+    if not problems:
+        problems += _probe_problems(plan)
+    problems += _output_problems(plan)
+    if problems:
+        raise SweepError("\n".join(problems))
+    return plan
+
+
+def _toml(text: str, source: str) -> dict:
+    try:
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise SweepError(f"{source}: is not valid TOML: {exc}") from None
+
+
+def _validated_spec(data: dict, source: str) -> SweepSpec:
     try:
-        spec = SweepSpec.model_validate(data)
+        return SweepSpec.model_validate(data)
     except pydantic.ValidationError as exc:
         lines = []
         for err in exc.errors(include_url=False):
@@ -280,29 +342,35 @@ def plan_from_text(text: str, source: str, folder: Path) -> SweepPlan:
                 msg = f"unknown key {err['loc'][-1]!r}"
             lines.append(f"{source}: {_format_loc(err['loc'])}: {msg}")
         raise SweepError("\n".join(lines)) from None
-    problems: list[str] = []
-    base_ref = spec.base
-    if not Path(base_ref).is_absolute() and (folder / base_ref).is_file():
-        base_ref = str(folder / base_ref)
+
+
+def _base_scenario(spec: SweepSpec, data: dict, base_source: str, source: str) -> Scenario:
+    """The base scenario with the sweep's fixed `set` overrides."""
     try:
-        _, base_text = resolve_source(base_ref)
-        base_data = tomllib.loads(base_text)
-        base_data = apply_overrides(base_data, [parse_override(s) for s in spec.set])
-        base_scn = validate_scenario(base_data, base_ref)
+        data = apply_overrides(copy.deepcopy(data), [parse_override(s) for s in spec.set])
+        return validate_scenario(data, base_source)
     except ScenarioError as exc:
         raise SweepError(f"{source}: base: " + exc.render().replace("\n", "\n  ")) from None
     except (ValueError, tomllib.TOMLDecodeError) as exc:
         raise SweepError(f"{source}: set: {exc}") from None
-    base_toml = scenario_to_toml(base_scn)
-    dump = tomllib.loads(base_toml)
-    root_index = [r["id"] for r in dump["robots"]].index(dump["leader"]["robot"])
-    grid_keys = tuple(spec.grid)
+
+
+def _grid_key_problems(grid_keys: tuple[str, ...], source: str) -> list[str]:
+    problems = []
     for key in grid_keys:
         try:
             _split_path(key)
         except ValueError as exc:
             problems.append(f"{source}: grid.{key}: {exc}")
-    random_keys: list[RandomKey] = []
+    return problems
+
+
+def _random_keys(spec: SweepSpec, dump: dict, source: str) -> tuple[list[RandomKey], list[str]]:
+    """Every random key expanded (`robots[*]` to each follower) with its base value, and the
+    problems: a relative draw of a key without a number, a draw that a grid axis sets."""
+    root_index = [r["id"] for r in dump["robots"]].index(dump["leader"]["robot"])
+    keys_out: list[RandomKey] = []
+    problems: list[str] = []
     for key, dist in spec.random.items():
         try:
             keys = _expand(key, dump, root_index)
@@ -316,45 +384,50 @@ def plan_from_text(text: str, source: str, folder: Path) -> SweepPlan:
                     f"{source}: random.{key}: {k} has no numeric value in the base scenario "
                     "(needed by dist = 'relative')"
                 )
-            clash = [g for g in grid_keys if _overlaps(g, spec.grid[g], k)]
+            clash = [g for g in spec.grid if _overlaps(g, spec.grid[g], k)]
             if clash:  # the draw is applied after the grid value and would replace it
                 problems.append(
                     f"{source}: random.{key}: {k} overlaps the grid axis {clash[0]}; a random "
                     "draw would silently replace the grid values (list the other keys explicitly)"
                 )
-            random_keys.append(RandomKey(k, dist, base))
-    cells = tuple(itertools.product(*(spec.grid[k] for k in grid_keys)))
-    plan = SweepPlan(
-        spec=spec, text=text, source=source, base_toml=base_toml, base_scenario=base_scn,
-        grid_keys=grid_keys, cells=cells, random_keys=tuple(random_keys),
-    )  # fmt: skip
-    if not problems:  # every grid value and the first run must make a valid scenario
-        probe_runs = sorted({c * spec.samples for c in range(len(cells))})
-        for run in probe_runs[:64]:
-            try:
-                run_scenario(plan, run)
-            except ScenarioError as exc:
-                problems.append(
-                    f"{source}: run {run} ({plan.cell_label(plan.cell_of(run))}): "
-                    + exc.render().replace("\n", "; ")
-                )
-            except ValueError as exc:
-                problems.append(f"{source}: run {run}: {exc}")
+            keys_out.append(RandomKey(k, dist, base))
+    return keys_out, problems
+
+
+def _probe_problems(plan: SweepPlan) -> list[str]:
+    """Every grid value and the first run of each cell must make a valid scenario."""
+    problems = []
+    probe_runs = sorted({c * plan.spec.samples for c in range(len(plan.cells))})
+    for run in probe_runs[:64]:
+        try:
+            run_scenario(plan, run)
+        except ScenarioError as exc:
+            problems.append(
+                f"{plan.source}: run {run} ({plan.cell_label(plan.cell_of(run))}): "
+                + exc.render().replace("\n", "; ")
+            )
+        except ValueError as exc:
+            problems.append(f"{plan.source}: run {run}: {exc}")
+    return problems
+
+
+def _output_problems(plan: SweepPlan) -> list[str]:
+    """What the sweep keeps: full series of runs that exist, traces on the sample grid."""
+    spec, source, problems = plan.spec, plan.source, []
     for k in spec.full_series:
         if k >= plan.n_runs:
             problems.append(
                 f"{source}: full_series: run {k} is not in the sweep (0..{plan.n_runs - 1})"
             )
     if spec.traces is not None:
-        ratio = base_scn.sim.sample_rate / spec.traces.rate
+        rate = plan.base_scenario.sim.sample_rate
+        ratio = rate / spec.traces.rate
         if abs(ratio - round(ratio)) > 1e-9:
             problems.append(
                 f"{source}: traces.rate: {spec.traces.rate} Hz does not divide "
-                f"sim.sample_rate = {base_scn.sim.sample_rate} Hz"
+                f"sim.sample_rate = {rate} Hz"
             )
-    if problems:
-        raise SweepError("\n".join(problems))
-    return plan
+    return problems
 
 
 def scenario_from(base_toml: str, overrides: list[str], source: str = "run") -> Scenario:

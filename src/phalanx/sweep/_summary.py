@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import json
 import math
+import os
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -261,3 +263,71 @@ def strongest_drivers(table: pd.DataFrame, per_cell: int = 5) -> pd.DataFrame:
         return table
     strong = table[table.significant].sort_values(["cell", "p_value"], kind="stable")
     return strong.groupby("cell", sort=True).head(per_cell)
+
+
+@dataclass(frozen=True)
+class SweepSummary:
+    """What `phalanx summary` reports of a sweep store."""
+
+    name: str
+    n_runs: int  # runs the sweep has
+    n_done: int  # runs completed in the store
+    per_follower: bool
+    table: pd.DataFrame  # per grid cell and metric: n, failures, mean and 95 % CI
+    failures: pd.DataFrame  # run, error of every failed or invalid run
+    drivers: pd.DataFrame  # every (cell, metric, follower, random input) association
+    strongest: pd.DataFrame  # those beyond the cell's Bonferroni threshold
+    written: list[Path]  # histograms and drivers.csv, if a folder was given
+
+
+def summarize_sweep(
+    store_path: str | os.PathLike,
+    *,
+    per_follower: bool = False,
+    out: str | os.PathLike | None = None,
+) -> SweepSummary:
+    """Means with 95 % Student-t confidence intervals of every stored metric per grid cell (of
+    the fleet mean per run, or per follower), the failed runs, and the random inputs that drive
+    each metric (Spearman rho; circular-linear R for phases; per-cell Bonferroni threshold).
+    With `out`, writes the histograms and drivers.csv there."""
+    from . import _store
+
+    path = Path(store_path)
+    attrs = _store.read_attrs(path)
+    runs = _store.open_runs(path)
+    failed = runs.status.values != "ok"
+    failures = pd.DataFrame(
+        {"run": runs.run.values[failed].astype(int), "error": runs.error.values[failed]}
+    )
+    influence = drivers(runs, attrs)
+    written: list[Path] = []
+    if out is not None:
+        folder = Path(out)
+        written = histograms(runs, attrs, folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        influence.to_csv(folder / "drivers.csv", index=False)  # always: never a stale file
+        written.append(folder / "drivers.csv")
+    return SweepSummary(
+        name=str(attrs.get("name")),
+        n_runs=int(attrs.get("n_runs", runs.sizes["run"])),
+        n_done=runs.sizes["run"],
+        per_follower=per_follower,
+        table=summarize(runs, attrs, per_follower=per_follower),
+        failures=failures,
+        drivers=influence,
+        strongest=strongest_drivers(influence),
+        written=written,
+    )
+
+
+def open_sweep(store_path: str | os.PathLike) -> xr.Dataset:
+    """Every completed run of a sweep store as one Dataset (dim `run`, sorted; `follower`,
+    `trace_time` where kept), with the store's attributes (the sweep file, its seed, the
+    resolved base scenario, versions)."""
+    from . import _store
+
+    path = Path(store_path)
+    attrs = _store.read_attrs(path)
+    runs = _store.open_runs(path)
+    runs.attrs.update(attrs)
+    return runs
