@@ -63,9 +63,9 @@ def _scalars(rec) -> dict[str, np.ndarray]:
         "e1": rec.e1,
         "e2": rec.e2,
         "l": rec.l,
-        "e3": rec.e3,
-        "a_hat_v": rec.a_hat[..., 0],
-        "a_hat_w": rec.a_hat[..., 1],
+        "e3": rec.controller.e3,
+        "a_hat_v": rec.controller.a_hat[..., 0],
+        "a_hat_w": rec.controller.a_hat[..., 1],
     }
 
 
@@ -84,7 +84,9 @@ def test_accurate_engine_matches_reference(built, reference):
             tol = 1e-6 if name.startswith("a_hat") else 1e-7
             assert (diff < tol).all(), (name, window, diff)
         assert (_max_diff(rec.tau, reference["tau"], window, followers) < 1e-2).all(), window
-        assert (_max_diff(rec.rbf_out, reference["rbf_out"], window, followers) < 1e-2).all()
+        assert (
+            _max_diff(rec.controller.rbf_out, reference["rbf_out"], window, followers) < 1e-2
+        ).all()
         for k, name in enumerate(("x", "y", "theta")):
             assert (_max_diff(rec.pose[..., k], reference[name], window, robots) < 1e-7).all()
     late = (15.0, T_FINAL)

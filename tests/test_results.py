@@ -101,7 +101,9 @@ def test_dataset_holds_the_trajectory(run, ds):
     np.testing.assert_array_equal(ds.omega.values, rec.velocity[:, :, 1])
     np.testing.assert_array_equal(ds.e1.sel(robot=FOLLOWERS).values, rec.e1)
     np.testing.assert_array_equal(ds.tau.sel(robot=FOLLOWERS).values, rec.tau)
-    np.testing.assert_array_equal(ds.a_hat_w.sel(robot=FOLLOWERS).values, rec.a_hat[..., 1])
+    np.testing.assert_array_equal(
+        ds.a_hat_w.sel(robot=FOLLOWERS).values, rec.controller.a_hat[..., 1]
+    )
     np.testing.assert_array_equal(ds.attack_v.sel(robot=FOLLOWERS).values, rec.attack[..., 1])
     # the leader starts at the scenario pose, the errors are l - l_d
     assert ds.x.sel(robot=0).values[0] == 0.0

@@ -6,8 +6,7 @@ import equinox as eqx
 import numpy as np
 from jax import Array
 
-from ._signals import Signal
-from .network._attacks import sum_into
+from ._signals import Signal, sum_into
 
 WHEELS = ("right", "left")
 

@@ -1,5 +1,6 @@
 """Scalar signals of time: the building blocks of attacks, disturbances, leader commands and
-time-varying formation references.
+time-varying formation references, and `sum_into`, which places many of them in one array (the
+attacks of every link, the disturbances of every wheel).
 
 Every signal is an immutable pytree (its numbers are leaves, so a batch of scenarios that differ
 only in amplitudes or phases is a stacked pytree that `jax.vmap` maps over) and is active on the
@@ -225,3 +226,19 @@ class SignalSum(eqx.Module):
     def discontinuities(self) -> np.ndarray:
         parts = [term.discontinuities() for term in self.terms]
         return np.unique(np.concatenate(parts)) if parts else np.zeros(0)
+
+
+def sum_into(t: Array, signals, targets: list[tuple[int, int]], shape: tuple[int, int]) -> Array:
+    """An array of `shape` whose entry targets[k] is the sum of signals[k](t) aimed at it.
+
+    A multiply-and-sum with a constant 0/1 mask instead of one scatter per entry (or a matrix
+    product): on XLA's CPU backend every scatter and every dot is a separate kernel, and this runs
+    in the innermost loop, where a reduction fuses with its neighbours.
+    """
+    if not signals:
+        return jnp.zeros(shape) + 0.0 * t
+    values = jnp.stack([s(t) for s in signals])
+    placement = np.zeros((len(signals), *shape))
+    for k, (row, col) in enumerate(targets):
+        placement[k, row, col] = 1.0
+    return jnp.sum(values[:, None, None] * placement, axis=0)

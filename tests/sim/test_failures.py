@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 import re
 
+import jax
 import numpy as np
 import pytest
 
@@ -43,6 +44,12 @@ RENAMED = [
 ]
 
 
+def _leaves(record) -> list[tuple[str, np.ndarray]]:
+    """(path, array) of every leaf of a Record (its controller signals nested in it)."""
+    return [(jax.tree_util.keystr(p), np.asarray(a))
+            for p, a in jax.tree_util.tree_leaves_with_path(record)]  # fmt: skip
+
+
 def run(overrides):
     built = build(load_scenario("paper-sine", [f"sim.t_final={T_FINAL}", *overrides]))
     traj = integrate(
@@ -68,7 +75,7 @@ def assert_partial(traj, failure: Failure):
     np.testing.assert_array_equal(traj.ts, GRID[:n])
     assert traj.ts[-1] <= failure.time
     assert failure.time < GRID[n]  # nothing computed before the failure is dropped
-    for name, leaf in traj.record._asdict().items():
+    for name, leaf in _leaves(traj.record):
         assert leaf.shape[0] == n, name
         assert np.all(np.isfinite(leaf)), name
 
@@ -129,7 +136,7 @@ def test_follower_starting_on_top_of_the_leader_stops_at_t0():
 def test_follower_starting_on_top_of_the_leader_keeps_a_finite_initial_sample():
     _, traj = run(ON_TOP)
     assert traj.ts.tolist() == [0.0]
-    for name, leaf in traj.record._asdict().items():
+    for name, leaf in _leaves(traj.record):
         assert np.all(np.isfinite(leaf)), name
     assert traj.record.l[0, 0] == pytest.approx(0.03)
     np.testing.assert_allclose(traj.record.pose[0, 1], [-0.33, 0.0, 0.0])

@@ -21,39 +21,9 @@ from ..network._attacks import FIELDS
 from ..scenario._build import BuiltScenario
 from ..scenario._load import scenario_to_toml
 from ..sim._simulate import Trajectory
+from ._variables import VARIABLES, field_of
 
 CHANNELS = ("linear", "angular")
-
-_FOLLOWER_SCALARS = {  # name -> (Record field, column or None, units, description)
-    "l": ("l", None, "m", "leader-follower distance, eq. (1)"),
-    "phi": ("phi", None, "rad", "bearing angle phi_ij, eq. (1)"),
-    "psi": ("psi", None, "rad", "relative angle psi_ij = phi_ij + theta_i - theta_j"),
-    "l_d": ("l_d", None, "m", "desired distance"),
-    "psi_d": ("psi_d", None, "rad", "desired angle"),
-    "e1": ("e1", None, "m", "distance error l - l_d, eq. (7)"),
-    "e2": ("e2", None, "rad", "angle error psi - psi_d wrapped to (-pi, pi], eq. (8)"),
-    "e3": ("e3", None, "rad", "orientation error theta_r - theta, eq. (9)"),
-    "theta_r": ("theta_r", None, "rad", "reference orientation, eq. (16)"),
-    "a_hat_v": ("a_hat", 0, "m/s", "estimate of the bound on the v attack, eq. (18)"),
-    "a_hat_w": ("a_hat", 1, "rad/s", "estimate of the bound on the omega attack, eq. (18)"),
-    "attack_theta": ("attack", 0, "rad", "false data added to the received leader heading"),
-    "attack_v": ("attack", 1, "m/s", "false data added to the received leader v, eq. (5)"),
-    "attack_w": ("attack", 2, "rad/s", "false data added to the received leader omega, eq. (5)"),
-    "received_theta": ("received", 0, "rad", "leader heading as received"),
-    "received_v": ("received", 1, "m/s", "leader v as received, eq. (5)"),
-    "received_w": ("received", 2, "rad/s", "leader omega as received, eq. (5)"),
-}
-_FOLLOWER_WHEEL = {
-    "tau": ("tau", "N m", "wheel torques (right, left), eq. (23)"),
-    "tau_d": ("tau_d", "N m", "disturbance torques, eq. (3)"),
-}
-_FOLLOWER_CHANNEL = {
-    "alpha": ("alpha", "virtual control (v, omega), eq. (15)"),
-    "alpha_f": ("alpha_f", "DSC-filtered virtual control"),
-    "e4": ("e4", "velocity error v - alpha_f, eq. (10)"),
-    "rbf_out": ("rbf_out", "RBFN outputs W_1^T Phi, W_2^T Phi, eq. (23)"),
-    "W_norm": ("W_norm", "norms of the RBFN weight vectors W_1, W_2"),
-}
 
 
 def git_commit() -> str:
@@ -85,26 +55,12 @@ def to_dataset(built: BuiltScenario, traj: Trajectory) -> xr.Dataset:
         return out
 
     data: dict[str, tuple] = {}
-    for k, name in enumerate(("x", "y", "theta")):
-        data[name] = (("time", "robot"), rec.pose[:, :, k], {"units": ("m", "m", "rad")[k]})
-    data["v"] = (("time", "robot"), rec.velocity[:, :, 0], {"units": "m/s"})
-    data["omega"] = (("time", "robot"), rec.velocity[:, :, 1], {"units": "rad/s"})
-    for name, (field, col, units, desc) in _FOLLOWER_SCALARS.items():
-        values = getattr(rec, field)
-        values = values if col is None else values[..., col]
-        data[name] = (("time", "robot"), per_robot(values), {"units": units, "long_name": desc})
-    for name, (field, units, desc) in _FOLLOWER_WHEEL.items():
-        data[name] = (
-            ("time", "robot", "wheel"),
-            per_robot(getattr(rec, field)),
-            {"units": units, "long_name": desc},
-        )
-    for name, (field, desc) in _FOLLOWER_CHANNEL.items():
-        data[name] = (
-            ("time", "robot", "channel"),
-            per_robot(getattr(rec, field)),
-            {"long_name": desc},
-        )
+    for var in VARIABLES:
+        values = np.asarray(field_of(rec, var.source))
+        values = values if var.column is None else values[..., var.column]
+        values = per_robot(values) if var.followers_only else values
+        attrs = {"long_name": var.long_name, **({"units": var.units} if var.units else {})}
+        data[var.name] = (("time", *var.dims), values, attrs)
     leader = np.full(n, -1)
     leader[fol] = [built.robot_ids[k] for k in loop.leaders]
     offset = np.full(n, np.nan)

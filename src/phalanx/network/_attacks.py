@@ -9,11 +9,10 @@ on one link; it knows nothing of the controller it fools.
 from __future__ import annotations
 
 import equinox as eqx
-import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from .._signals import Signal
+from .._signals import Signal, sum_into
 
 FIELDS = ("theta", "v", "omega")
 """Order of the transmitted fields; attack arrays have this trailing axis."""
@@ -42,22 +41,6 @@ class NetworkAttacks(eqx.Module):
     def discontinuities(self) -> np.ndarray:
         parts = [e.signal.discontinuities() for e in self.entries]
         return np.unique(np.concatenate(parts)) if parts else np.zeros(0)
-
-
-def sum_into(t: Array, signals, targets: list[tuple[int, int]], shape: tuple[int, int]) -> Array:
-    """An array of `shape` whose entry targets[k] is the sum of signals[k](t) aimed at it.
-
-    A multiply-and-sum with a constant 0/1 mask instead of one scatter per entry (or a matrix
-    product): on XLA's CPU backend every scatter and every dot is a separate kernel, and this runs
-    in the innermost loop, where a reduction fuses with its neighbours.
-    """
-    if not signals:
-        return jnp.zeros(shape) + 0.0 * t
-    values = jnp.stack([s(t) for s in signals])
-    placement = np.zeros((len(signals), *shape))
-    for k, (row, col) in enumerate(targets):
-        placement[k, row, col] = 1.0
-    return jnp.sum(values[:, None, None] * placement, axis=0)
 
 
 def received(transmitted: Array, attack: Array) -> Array:

@@ -13,7 +13,7 @@ be in a batch. A lane's result depends only on its own inputs (a vmapped while l
 lanes that have finished), so a run replayed alone in a batch of the same width is bit for bit
 the run of the sweep, whatever its neighbours, the chunk size, the worker count or the order
 (tests/sweep/test_batch.py checks this). Results of a width-W batch are NOT guaranteed to equal
-the single-run `simulate` in the last bits (XLA vectorises the batched program differently), so a
+the single-run `integrate` in the last bits (XLA vectorises the batched program differently), so a
 replay must use the same width: the sweep store records it.
 
 Cost on XLA CPU (benchmarks/bench_batch.py, docs/sweeps.md): a vmapped adaptive while loop runs
@@ -36,15 +36,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._closed_loop import ClosedLoop, FleetState, Record
+from ._closed_loop import ClosedLoop, FleetState
 from ._simulate import (
     ChunkOutput,
-    Failure,
     Guards,
+    RunLog,
     SolverSettings,
     Trajectory,
-    _diagnose,
-    _guard_violations,
+    failed_at_start,
+    padded_times,
     plan_chunks,
     sample_times,
     solve_chunk,
@@ -104,7 +104,7 @@ def simulate_batch(
     """Integrate every (loop, y0) over [0, t_final] in one vmapped program of `width` lanes.
 
     All runs must have the same `structure_key`. `width` defaults to len(loops); fewer runs are
-    padded with copies of the last one. Returns one Trajectory per run, as `simulate` would
+    padded with copies of the last one. Returns one Trajectory per run, as `integrate` would
     (samples up to a failure, `failure`, step counts).
     """
     settings = SolverSettings() if settings is None else settings
@@ -113,89 +113,43 @@ def simulate_batch(
     if n == 0:
         return []
     width = n if width is None else width
-    if n > width:
-        raise ValueError(f"{n} runs do not fit a batch of width {width}")
+    _check_batch(loops, y0s, t_final, sample_rate, settings, guards, width)
+    ts = sample_times(t_final, sample_rate)
+    chunks = plan_chunks(ts, loops[0].discontinuities(), settings.segment)
+    sample_width = max(len(c.samples) for c in chunks)
+    lanes = list(range(n)) + [n - 1] * (width - n)  # padding: copies of the last run
+    loops_b = _stack([loops[k] for k in lanes])
+    ys = _stack([y0s[k] for k in lanes])
+    at_start = [failed_at_start(loops[k], y0s[k], guards) for k in range(n)]
+    logs = [RunLog() for _ in range(n)]
+    active = np.array([a is None for a in at_start])
+    for chunk in chunks:
+        if not active.any():
+            break
+        if not active.all():
+            ys = _refill(ys, active, lanes)
+        out = _solve_chunk_batch(
+            loops_b, ys, jnp.asarray(chunk.t0), jnp.asarray(chunk.t1),
+            jnp.asarray(padded_times(ts, chunk, sample_width)), settings, guards,
+        )  # fmt: skip
+        out = jax.device_get(out)
+        for k in np.nonzero(active)[0]:
+            active[k] = logs[k].add(loops[k], chunk, ts, _lane(out, k), guards)
+        ys = out.final
+        if on_chunk is not None:
+            on_chunk(chunk.t1 / t_final)
+    return [at_start[k] or logs[k].trajectory(ts) for k in range(n)]
+
+
+def _check_batch(loops, y0s, t_final, sample_rate, settings, guards, width: int) -> None:
+    if len(loops) > width:
+        raise ValueError(f"{len(loops)} runs do not fit a batch of width {width}")
     keys = {
         structure_key(lp, y, t_final, sample_rate, settings, guards)
         for lp, y in zip(loops, y0s, strict=True)
     }
     if len(keys) != 1:
         raise ValueError("runs of one batch must share their structure (see structure_key)")
-    ts = sample_times(t_final, sample_rate)
-    chunks = plan_chunks(ts, loops[0].discontinuities(), settings.segment)
-    sample_width = max(len(c.samples) for c in chunks)
-
-    lanes = list(range(n)) + [n - 1] * (width - n)
-    loops_b = _stack([loops[k] for k in lanes])
-    ys_b = _stack([y0s[k] for k in lanes])
-
-    failure: list[Failure | None] = [None] * n
-    active = np.ones(n, bool)
-    pieces: list[list[Record]] = [[] for _ in range(n)]
-    kept: list[list[np.ndarray]] = [[] for _ in range(n)]
-    steps = np.zeros(n, np.int64)
-    rejected = np.zeros(n, np.int64)
-    t0_only: dict[int, Record] = {}
-
-    for k in range(n):  # already failed at t = 0: keep the initial sample (as `simulate` does)
-        if any(np.any(v) for v in _guard_violations(loops[k], y0s[k], guards).values()):
-            record0 = jax.tree.map(
-                lambda a: np.asarray(a)[None], loops[k].record(jnp.asarray(0.0), y0s[k])
-            )
-            probe = ChunkOutput(
-                record0, y0s[k], np.asarray(0.0), np.asarray(0), np.asarray(True), 0, 0
-            )
-            failure[k] = _diagnose(loops[k], probe, 0.0, guards)
-            t0_only[k] = record0
-            active[k] = False
-
-    ys = ys_b
-    if not active.all() and active.any():
-        ys = _refill(ys, active, lanes)
-    for chunk in chunks:
-        if not active.any():
-            break
-        t_pad = np.full(sample_width, chunk.t1)
-        t_pad[: len(chunk.samples)] = ts[chunk.samples]
-        out = _solve_chunk_batch(
-            loops_b, ys, jnp.asarray(chunk.t0), jnp.asarray(chunk.t1), jnp.asarray(t_pad),
-            settings, guards,
-        )  # fmt: skip
-        out = jax.device_get(out)
-        for k in np.nonzero(active)[0]:
-            o = _lane(out, k)
-            steps[k] += int(o.num_accepted)
-            rejected[k] += int(o.num_rejected)
-            t_end = float(o.t_end)
-            ok = int(o.result) == 0 and not bool(o.stopped_by_guard)
-            n_ok = len(chunk.samples) if ok else int(np.sum(ts[chunk.samples] <= t_end))
-            pieces[k].append(jax.tree.map(lambda a, n_ok=n_ok: np.asarray(a)[:n_ok], o.record))
-            kept[k].append(chunk.samples[:n_ok])
-            if not ok:
-                failure[k] = _diagnose(loops[k], o, t_end, guards)
-                active[k] = False
-        ys = out.final
-        if not active.all() and active.any():
-            ys = _refill(ys, active, lanes)
-        if on_chunk is not None:
-            on_chunk(chunk.t1 / t_final)
-
-    trajs = []
-    for k in range(n):
-        if k in t0_only:
-            trajs.append(Trajectory(ts[:1], t0_only[k], failure[k], 0, 0))
-            continue
-        record = jax.tree.map(lambda *a: np.concatenate(a), *pieces[k])
-        trajs.append(
-            Trajectory(
-                ts=ts[np.concatenate(kept[k])],
-                record=record,
-                failure=failure[k],
-                num_steps=int(steps[k]),
-                num_rejected=int(rejected[k]),
-            )
-        )
-    return trajs
 
 
 def _refill(ys: FleetState, active: np.ndarray, lanes: list[int]) -> FleetState:

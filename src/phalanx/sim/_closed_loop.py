@@ -21,7 +21,7 @@ import numpy as np
 from jax import Array
 
 from .._disturbances import Disturbances
-from ..control._base import FollowerController, Measurement, Oracle
+from ..control._base import ControllerSignals, FollowerController, Measurement, Oracle
 from ..formation._geometry import pair_geometry, wrap_angle
 from ..formation._reference import FormationReference
 from ..network._attacks import NetworkAttacks
@@ -41,7 +41,8 @@ class FleetState(eqx.Module):
 
 
 class Record(NamedTuple):
-    """What is saved at each output time (time axis added by the solver)."""
+    """What is saved at each output time (time axis added by the solver); io/_variables.py
+    declares the result variable of each field."""
 
     pose: Array  # (N, 3) all robots
     velocity: Array  # (N, 2) all robots
@@ -50,16 +51,9 @@ class Record(NamedTuple):
     psi: Array
     l_d: Array
     psi_d: Array
-    e1: Array
+    e1: Array  # the true errors (a controller's own use the leader heading as received)
     e2: Array
-    e3: Array
-    theta_r: Array
-    a_hat: Array  # (F, 2)
-    alpha: Array  # (F, 2)
-    alpha_f: Array  # (F, 2)
-    e4: Array  # (F, 2)
-    rbf_out: Array  # (F, 2)
-    W_norm: Array  # (F, 2)
+    controller: ControllerSignals  # leaves (F, ...)
     tau: Array  # (F, 2) right, left
     tau_d: Array  # (F, 2)
     attack: Array  # (F, 3) theta, v, omega
@@ -288,7 +282,6 @@ class ClosedLoop(eqx.Module):
         if not torque_input.all():  # no torque acts on a velocity plant: record none
             tau = jnp.where(torque_input[:, None], tau, jnp.nan)
             tau_d = jnp.where(torque_input[:, None], tau_d, jnp.nan)
-        ref_psi = m.psi_d
         record = Record(
             pose=poses,
             velocity=velocities,
@@ -296,17 +289,10 @@ class ClosedLoop(eqx.Module):
             phi=geom.phi,
             psi=geom.psi,
             l_d=m.l_d,
-            psi_d=ref_psi,
+            psi_d=m.psi_d,
             e1=geom.l - m.l_d,
-            e2=wrap_angle(geom.psi - ref_psi),  # true error (the controller's uses received theta)
-            e3=sig.e3,
-            theta_r=sig.theta_r,
-            a_hat=sig.a_hat,
-            alpha=sig.alpha,
-            alpha_f=sig.alpha_f,
-            e4=sig.e4,
-            rbf_out=sig.rbf_out,
-            W_norm=sig.W_norm,
+            e2=wrap_angle(geom.psi - m.psi_d),
+            controller=sig,
             tau=tau,
             tau_d=tau_d,
             attack=attack,

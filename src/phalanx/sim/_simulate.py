@@ -106,11 +106,14 @@ def _event_fn(guards: Guards):
 
 
 class ChunkOutput(NamedTuple):
-    record: Record
-    final: FleetState
-    t_end: Array
-    result: Array
-    stopped_by_guard: Array
+    """One chunk's solve: the samples, the last state, and how the solve ended."""
+
+    record: Record  # leaves (samples, ...)
+    final: FleetState  # the state at t_end
+    t_end: Array  # where the solve stopped (t1, unless it stopped early)
+    successful: Array  # bool: diffrax.RESULTS.successful (a guard stop is successful too)
+    max_steps_reached: Array  # bool: diffrax.RESULTS.max_steps_reached
+    stopped_by_guard: Array  # bool: a guard event ended the solve
     num_accepted: Array
     num_rejected: Array
 
@@ -169,7 +172,8 @@ def solve_chunk(loop, y0, t0, t1, ts, settings, guards) -> ChunkOutput:
         record=record,
         final=unflatten(final[-1]),
         t_end=sol.ts[1][-1],
-        result=sol.result._value,
+        successful=sol.result == diffrax.RESULTS.successful,
+        max_steps_reached=sol.result == diffrax.RESULTS.max_steps_reached,
         stopped_by_guard=jnp.any(jnp.asarray(sol.event_mask)),
         num_accepted=sol.stats["num_accepted_steps"],
         num_rejected=sol.stats["num_rejected_steps"],
@@ -217,6 +221,64 @@ def sample_times(t_final: float, rate: float) -> np.ndarray:
     return ts if ts[-1] >= t_final - 1e-12 else np.append(ts, t_final)
 
 
+def padded_times(ts: np.ndarray, chunk: Chunk, width: int) -> np.ndarray:
+    """A chunk's sample times padded to `width` with t1 (one compiled program for every
+    chunk: the padding samples are dropped)."""
+    t_pad = np.full(width, chunk.t1)
+    t_pad[: len(chunk.samples)] = ts[chunk.samples]
+    return t_pad
+
+
+def failed_at_start(loop: ClosedLoop, y0: FleetState, guards: Guards) -> Trajectory | None:
+    """A run whose initial state already violates a guard: its t = 0 sample and why (None if
+    the initial state is fine)."""
+    if not any(np.any(v) for v in _guard_violations(loop, y0, guards).values()):
+        return None
+    record0 = jax.tree.map(lambda a: np.asarray(a)[None], loop.record(jnp.asarray(0.0), y0))
+    probe = ChunkOutput(
+        record0, y0, np.asarray(0.0), np.asarray(True), np.asarray(False), np.asarray(True), 0, 0
+    )
+    return Trajectory(np.zeros(1), record0, _diagnose(loop, probe, 0.0, guards), 0, 0)
+
+
+class RunLog:
+    """One run's samples, step counts and failure, collected chunk by chunk (the bookkeeping
+    `integrate` and `sim/_batch.py` share)."""
+
+    def __init__(self) -> None:
+        self.pieces: list[Record] = []
+        self.kept: list[np.ndarray] = []
+        self.steps = 0
+        self.rejected = 0
+        self.failure: Failure | None = None
+
+    def add(self, loop, chunk: Chunk, ts: np.ndarray, out: ChunkOutput, guards: Guards) -> bool:
+        """Keep a solved chunk's samples up to where it ended; False if the run stopped."""
+        self.steps += int(out.num_accepted)
+        self.rejected += int(out.num_rejected)
+        t_end = float(out.t_end)
+        ok = bool(out.successful) and not bool(out.stopped_by_guard)
+        n_ok = len(chunk.samples) if ok else int(np.sum(ts[chunk.samples] <= t_end))
+        self.pieces.append(jax.tree.map(lambda a: np.asarray(a)[:n_ok], out.record))
+        self.kept.append(chunk.samples[:n_ok])
+        if not ok:
+            self.failure = _diagnose(loop, out, t_end, guards)
+        return ok
+
+    def interrupted(self, chunk: Chunk) -> None:
+        self.failure = Failure(chunk.t0, None, "run", "interrupted by the user")
+
+    def trajectory(self, ts: np.ndarray) -> Trajectory:
+        record = jax.tree.map(lambda *a: np.concatenate(a), *self.pieces)
+        return Trajectory(
+            ts=ts[np.concatenate(self.kept)],
+            record=record,
+            failure=self.failure,
+            num_steps=self.steps,
+            num_rejected=self.rejected,
+        )
+
+
 def integrate(
     loop: ClosedLoop,
     y0: FleetState,
@@ -235,48 +297,26 @@ def integrate(
     ts = sample_times(t_final, sample_rate)
     chunks = plan_chunks(ts, loop.discontinuities(), settings.segment)
     width = max(len(c.samples) for c in chunks)
-    pieces: list[Record] = []
-    kept: list[np.ndarray] = []
-    y, failure, steps, rejected = y0, None, 0, 0
-    if any(np.any(v) for v in _guard_violations(loop, y0, guards).values()):
-        # Already failed at t = 0: keep the initial sample and say why.
-        record0 = jax.tree.map(lambda a: np.asarray(a)[None], loop.record(jnp.asarray(0.0), y0))
-        probe = ChunkOutput(record0, y0, np.asarray(0.0), np.asarray(0), np.asarray(True), 0, 0)
-        failure = _diagnose(loop, probe, 0.0, guards)
-        return Trajectory(ts[:1], record0, failure, 0, 0)
+    at_start = failed_at_start(loop, y0, guards)
+    if at_start is not None:
+        return at_start
+    log, y = RunLog(), y0
     for chunk in chunks:
-        t_pad = np.full(width, chunk.t1)
-        t_pad[: len(chunk.samples)] = ts[chunk.samples]
         try:
             out = solve_chunk(
-                loop, y, jnp.asarray(chunk.t0), jnp.asarray(chunk.t1), jnp.asarray(t_pad),
-                settings, guards,
+                loop, y, jnp.asarray(chunk.t0), jnp.asarray(chunk.t1),
+                jnp.asarray(padded_times(ts, chunk, width)), settings, guards,
             )  # fmt: skip
             out = jax.device_get(out)
         except KeyboardInterrupt:
-            failure = Failure(chunk.t0, None, "run", "interrupted by the user")
+            log.interrupted(chunk)
             break
-        steps += int(out.num_accepted)
-        rejected += int(out.num_rejected)
-        t_end = float(out.t_end)
-        ok = int(out.result) == 0 and not bool(out.stopped_by_guard)
-        n_ok = len(chunk.samples) if ok else int(np.sum(ts[chunk.samples] <= t_end))
-        pieces.append(jax.tree.map(lambda a, n=n_ok: np.asarray(a)[:n], out.record))
-        kept.append(chunk.samples[:n_ok])
-        if not ok:
-            failure = _diagnose(loop, out, t_end, guards)
+        if not log.add(loop, chunk, ts, out, guards):
             break
         y = out.final
         if on_progress is not None:
             on_progress(chunk.t1 / t_final)
-    record = jax.tree.map(lambda *a: np.concatenate(a), *pieces)
-    return Trajectory(
-        ts=ts[np.concatenate(kept)],
-        record=record,
-        failure=failure,
-        num_steps=steps,
-        num_rejected=rejected,
-    )
+    return log.trajectory(ts)
 
 
 _GUARD_TEXT = {
@@ -302,13 +342,13 @@ def _diagnose(loop: ClosedLoop, out: ChunkOutput, t_end: float, guards: Guards) 
     deriv = loop.vector_field(jnp.asarray(t_end), y_last)
     robot = _first_nonfinite_robot(loop, deriv)
     quantity = "state derivative" if robot is not None else "solver"
-    return Failure(t_end, robot, quantity, _result_text(int(out.result)))
-
-
-def _result_text(code: int) -> str:
-    if code == int(diffrax.RESULTS.max_steps_reached._value):
-        return "the solver reached max_steps (increase sim.max_steps, or the run is too stiff)"
-    return "the solver failed (step size collapsed: the vector field is not finite or too stiff)"
+    if bool(out.max_steps_reached):
+        reason = "the solver reached max_steps (increase sim.max_steps, or the run is too stiff)"
+    else:
+        reason = (
+            "the solver failed (step size collapsed: the vector field is not finite or too stiff)"
+        )
+    return Failure(t_end, robot, quantity, reason)
 
 
 def _first_nonfinite_robot(loop: ClosedLoop, y: FleetState) -> int | None:

@@ -1,0 +1,72 @@
+"""Every variable of a result Dataset, declared once: its name, where the engine's Record holds
+it (sim/_closed_loop.py), its dims, units and meaning. `to_dataset` (io/_results.py) is built
+from this table, and docs/results.md lists the same variables.
+
+A record field with a trailing axis (pose (x, y, theta), a_hat (v, omega), attack (theta, v,
+omega), ...) gives one variable per `column`, or one variable over `wheel` or `channel`.
+Variables of followers only are NaN for the root leader.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+
+class Variable(NamedTuple):
+    name: str  # in the Dataset
+    source: str  # the Record field, dotted into a nested record ("controller.a_hat")
+    column: int | None  # a column of the field's trailing axis, or None: the whole field
+    dims: tuple[str, ...]  # after `time`
+    units: str | None  # None: mixed (a channel variable holds m/s and rad/s)
+    long_name: str
+    followers_only: bool = True
+
+
+R, W, C = ("robot",), ("robot", "wheel"), ("robot", "channel")
+
+VARIABLES: tuple[Variable, ...] = (
+    Variable("x", "pose", 0, R, "m", "x of the axle centre", False),
+    Variable("y", "pose", 1, R, "m", "y of the axle centre", False),
+    Variable("theta", "pose", 2, R, "rad", "heading", False),
+    Variable("v", "velocity", 0, R, "m/s", "linear velocity", False),
+    Variable("omega", "velocity", 1, R, "rad/s", "angular velocity", False),
+    Variable("l", "l", None, R, "m", "leader-follower distance, eq. (1)"),
+    Variable("phi", "phi", None, R, "rad", "bearing angle phi_ij, eq. (1)"),
+    Variable("psi", "psi", None, R, "rad", "relative angle psi_ij = phi_ij + theta_i - theta_j"),
+    Variable("l_d", "l_d", None, R, "m", "desired distance"),
+    Variable("psi_d", "psi_d", None, R, "rad", "desired angle"),
+    Variable("e1", "e1", None, R, "m", "distance error l - l_d, eq. (7)"),
+    Variable("e2", "e2", None, R, "rad", "angle error psi - psi_d wrapped to (-pi, pi], eq. (8)"),
+    Variable("e3", "controller.e3", None, R, "rad", "orientation error theta_r - theta, eq. (9)"),
+    Variable("theta_r", "controller.theta_r", None, R, "rad", "reference orientation, eq. (16)"),
+    Variable("a_hat_v", "controller.a_hat", 0, R, "m/s",
+             "estimate of the bound on the v attack, eq. (18)"),
+    Variable("a_hat_w", "controller.a_hat", 1, R, "rad/s",
+             "estimate of the bound on the omega attack, eq. (18)"),
+    Variable("attack_theta", "attack", 0, R, "rad",
+             "false data added to the received leader heading"),
+    Variable("attack_v", "attack", 1, R, "m/s",
+             "false data added to the received leader v, eq. (5)"),
+    Variable("attack_w", "attack", 2, R, "rad/s",
+             "false data added to the received leader omega, eq. (5)"),
+    Variable("received_theta", "received", 0, R, "rad", "leader heading as received"),
+    Variable("received_v", "received", 1, R, "m/s", "leader v as received, eq. (5)"),
+    Variable("received_w", "received", 2, R, "rad/s", "leader omega as received, eq. (5)"),
+    Variable("tau", "tau", None, W, "N m", "wheel torques (right, left), eq. (23)"),
+    Variable("tau_d", "tau_d", None, W, "N m", "disturbance torques, eq. (3)"),
+    Variable("alpha", "controller.alpha", None, C, None, "virtual control (v, omega), eq. (15)"),
+    Variable("alpha_f", "controller.alpha_f", None, C, None, "DSC-filtered virtual control"),
+    Variable("e4", "controller.e4", None, C, None, "velocity error v - alpha_f, eq. (10)"),
+    Variable("rbf_out", "controller.rbf_out", None, C, None,
+             "RBFN outputs W_1^T Phi, W_2^T Phi, eq. (23)"),
+    Variable("W_norm", "controller.W_norm", None, C, None,
+             "norms of the RBFN weight vectors W_1, W_2"),
+)  # fmt: skip
+
+
+def field_of(record, source: str):
+    """The (time, ...) array of `record` at a dotted `source`."""
+    value = record
+    for part in source.split("."):
+        value = getattr(value, part)
+    return value
