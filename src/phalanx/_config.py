@@ -49,7 +49,8 @@ def require_float64(what: str) -> None:
     """Refuse to trace phalanx's engine in float32 (it would silently truncate every state)."""
     import jax
 
-    if not jax.config.jax_enable_x64:
+    # jax.config's flags are attributes it sets at runtime, unknown to its type information
+    if not jax.config.jax_enable_x64:  # type: ignore[attr-defined]
         raise PhalanxError(
             f"{what} computes in float64, and JAX is in float32 here: call it inside "
             "`with jax.enable_x64(True):` or after jax.config.update('jax_enable_x64', True)"

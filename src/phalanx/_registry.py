@@ -41,7 +41,7 @@ class Kind:
     """One registered kind."""
 
     name: str
-    implementation: type  # the controller / plant / signal class
+    implementation: type[Any]  # the controller / plant / signal class
     options: type[pydantic.BaseModel]  # its scenario options, as registered
     table: type[pydantic.BaseModel]  # the validated scenario table: the options plus `kind`
     build: Callable[..., Any]  # validated table (+ context) -> an implementation instance
@@ -112,7 +112,7 @@ class Registry:
             options=options,
             table=table,
             build=build if build is not None else self.default_build(implementation),
-            origin=origin or getattr(implementation, "__module__", "?"),
+            origin=origin or typing.cast(str, getattr(implementation, "__module__", "?")),
         )
         self._kinds[name] = kind
         return kind
@@ -132,7 +132,7 @@ class Registry:
             if issubclass(options, table_base):
                 return options
         namespace = {
-            "__annotations__": {"kind": Literal[name]},  # type: ignore[valid-type]
+            "__annotations__": {"kind": Literal[name]},
             "kind": name,
             "__module__": options.__module__,
             "__doc__": options.__doc__,

@@ -15,6 +15,7 @@ import xarray as xr
 from ._config import float64, require_float64
 from ._errors import Problem, ScenarioError, SimulationError
 from ._progress import Progress, run_bar
+from ._shapes import TimeLike, Times
 from .io._results import to_dataset
 from .scenario._build import BuiltScenario
 from .scenario._build import build as _build
@@ -65,7 +66,7 @@ def simulate(model: Scenario | BuiltScenario, *, progress: Progress = False) -> 
     return ds
 
 
-def solve_chunk(loop, y0, t0, t1, ts, settings, guards) -> Any:
+def solve_chunk(loop, y0, t0: TimeLike, t1: TimeLike, ts: Times, settings, guards) -> Any:
     """Integrate a built closed loop over [t0, t1] (no discontinuity inside) and record it at
     the times `ts`: the pure, jit-compiled core of `simulate`, differentiable in reverse mode
     with respect to any leaf of `loop` (gains, robot parameters, attack amplitudes) or `y0`

@@ -6,6 +6,9 @@ a mean over samples is the time average).
 
 from __future__ import annotations
 
+from collections.abc import Hashable
+from typing import cast
+
 import numpy as np
 import pandas as pd
 import xarray as xr
@@ -20,7 +23,12 @@ def window(da: xr.DataArray, t_start: float = 0.0, t_end: float | None = None) -
     return da.sel(time=slice(t_start, t_end))
 
 
-def _empty(w: xr.DataArray, keep: list[str]) -> xr.DataArray:
+def _abs(da: xr.DataArray) -> xr.DataArray:
+    """np.abs of a DataArray, a DataArray (xarray's __array_ufunc__; numpy's stubs say ndarray)."""
+    return cast(xr.DataArray, np.abs(da))
+
+
+def _empty(w: xr.DataArray, keep: list[Hashable]) -> xr.DataArray:
     """NaN per kept dim: the statistic of an empty window (a run shorter than the window)."""
     return xr.DataArray(
         np.full([w.sizes[d] for d in keep], np.nan), dims=keep, coords={d: w[d] for d in keep}
@@ -32,12 +40,12 @@ def rms(da: xr.DataArray, t_start: float = 0.0, t_end: float | None = None) -> x
     w = window(da, t_start, t_end)
     if w.sizes["time"] == 0:
         return _empty(w, [d for d in w.dims if d != "time"])
-    return np.sqrt((w**2).mean("time"))
+    return cast(xr.DataArray, np.sqrt((w**2).mean("time")))
 
 
 def peak(da: xr.DataArray, t_start: float = 0.0, t_end: float | None = None) -> xr.DataArray:
     """max over the window of |da| (and over every dim but robot; NaN for an empty window)."""
-    w = np.abs(window(da, t_start, t_end))
+    w = _abs(window(da, t_start, t_end))
     if w.sizes["time"] == 0:
         return _empty(w, ["robot"])
     other = [d for d in w.dims if d != "robot"]
@@ -74,12 +82,12 @@ def _integrate(da: xr.DataArray) -> xr.DataArray:
 
 def iae(da: xr.DataArray, t_start: float = 0.0, t_end: float | None = None) -> xr.DataArray:
     """Integral of absolute error: int_W |e(t)| dt."""
-    return _integrate(np.abs(window(da, t_start, t_end)))
+    return _integrate(_abs(window(da, t_start, t_end)))
 
 
 def itae(da: xr.DataArray, t_start: float = 0.0, t_end: float | None = None) -> xr.DataArray:
     """Integral of time-weighted absolute error: int_W t |e(t)| dt (t the absolute run time)."""
-    w = np.abs(window(da, t_start, t_end))
+    w = _abs(window(da, t_start, t_end))
     return _integrate(w * w.time)
 
 
@@ -95,7 +103,7 @@ def settling_time(
     outside. NaN (not settled) if the last sample is outside, or if the error has not stayed
     in the band for at least `hold` seconds before the end of the window (an error that keeps
     leaving the band is not "settled at 79.7 s" of an 80 s run)."""
-    w = np.abs(window(da, t_start, t_end))
+    w = _abs(window(da, t_start, t_end))
     if w.sizes["time"] == 0:
         return _empty(w, [d for d in w.dims if d != "time"])
     t = w.time.values
@@ -114,7 +122,7 @@ def ultimate_bound(da: xr.DataArray, tail: float = 0.25) -> xr.DataArray:
     """Steady-state ultimate bound: max |e| over the last `tail` fraction of the run,
     t >= t_last - tail (t_last - t_0)."""
     t0, t1 = float(da.time[0]), float(da.time[-1])
-    w = np.abs(window(da, t1 - tail * (t1 - t0)))
+    w = _abs(window(da, t1 - tail * (t1 - t0)))
     return w.max("time")
 
 
@@ -134,13 +142,13 @@ def total_variation_rate(
     w = window(da, t_start, t_end)
     if w.sizes["time"] < 2:
         return _empty(w, [d for d in w.dims if d not in ("time", dim)])
-    tv = np.abs(w.diff("time"))
+    tv = _abs(w.diff("time"))
     if dim in tv.dims:
         tv = tv.sum(dim)
     return tv.sum("time") / (float(w.time[-1]) - float(w.time[0]))
 
 
-def _spectrum(w: xr.DataArray, rest: list[str], dim: str | None):
+def _spectrum(w: xr.DataArray, rest: list[Hashable], dim: str | None):
     """(frequencies [Hz], power per frequency of the windowed `w` summed over `dim`, as an
     array (*rest, freq))."""
     x = w.transpose(*rest, *([dim] if dim in w.dims else []), "time").values
@@ -203,7 +211,7 @@ def dominant_frequency(
 def attack_bound(ds: xr.Dataset, var: str) -> xr.DataArray:
     """The true attack bound of eq. (5) on a link: max over the run of |attack_v| or
     |attack_w| (`var`), per robot."""
-    return np.abs(ds[var]).max("time")
+    return _abs(ds[var]).max("time")
 
 
 def estimate_ratio(ds: xr.Dataset, channel: str = "v") -> xr.DataArray:

@@ -190,6 +190,7 @@ def _frame_tables(df, columns, title: str, keys=("robot",)) -> list[Table]:
         return max(len(t) for t in texts) + 3
 
     key_w = sum(width([k, *map(str, df[k])]) for k in keys)
+    current: list[str]
     groups, current, used = [], [], key_w
     for c in columns:
         w = width([column_label(c), *(fmt(v) for v in df[c])])

@@ -19,6 +19,7 @@ import equinox as eqx
 import jax.numpy as jnp
 from jax import Array
 
+from .._shapes import Scalar, Vec2, Vec3
 from ..robots._dynamics import RobotParams
 
 
@@ -26,42 +27,44 @@ class Oracle(NamedTuple):
     """Ground truth, available in simulation only."""
 
     params: RobotParams  # the follower's true physical parameters
-    tau_d: Array  # (2,) the true disturbance torque now
-    transmitted: Array  # (3,) the leader's true (theta, v, omega), before any attack
+    tau_d: Vec2  # (2,) the true disturbance torque now
+    transmitted: Vec3  # (3,) the leader's true (theta, v, omega), before any attack
 
 
 class Measurement(NamedTuple):
-    """What follower j knows about itself, its sensor and its formation reference."""
+    """What follower j knows about itself, its sensor and its formation reference (shapes are
+    one follower's, as its controller sees them: the loop vmaps over followers)."""
 
-    l: Array  # eq. (1), measured by the sensor
-    phi: Array  # eq. (1), measured by the sensor
-    theta: Array  # own heading
-    velocity: Array  # own (v, omega)
-    d: Array  # sensor offset
-    l_d: Array
-    psi_d: Array
-    l_d_dot: Array
-    psi_d_dot: Array
-    t: Array | float = 0.0
+    l: Scalar  # eq. (1), measured by the sensor
+    phi: Scalar  # eq. (1), measured by the sensor
+    theta: Scalar  # own heading
+    velocity: Vec2  # own (v, omega)
+    d: Scalar  # sensor offset
+    l_d: Scalar
+    psi_d: Scalar
+    l_d_dot: Scalar
+    psi_d_dot: Scalar
+    t: Scalar | float = 0.0
     oracle: Oracle | None = None
 
 
 class ControllerSignals(NamedTuple):
-    """Internal signals recorded in the result; NaN where a controller has no such signal."""
+    """Internal signals recorded in the result; NaN where a controller has no such signal
+    (shapes are one follower's; the result stacks them over time and followers)."""
 
-    e1: Array
-    e2: Array
-    e3: Array
-    theta_r: Array
-    a_hat: Array  # (2,)
-    alpha: Array  # (2,)
-    alpha_f: Array  # (2,)
-    e4: Array  # (2,)
-    rbf_out: Array  # (2,)
-    W_norm: Array  # (2,)
+    e1: Scalar
+    e2: Scalar
+    e3: Scalar
+    theta_r: Scalar
+    a_hat: Vec2  # (2,)
+    alpha: Vec2  # (2,)
+    alpha_f: Vec2  # (2,)
+    e4: Vec2  # (2,)
+    rbf_out: Vec2  # (2,)
+    W_norm: Vec2  # (2,)
 
     @classmethod
-    def of(cls, e1: Array, e2: Array, **known: Array) -> ControllerSignals:
+    def of(cls, e1: Scalar, e2: Scalar, **known: Array) -> ControllerSignals:
         """The signals a controller has (e1 and e2 at least); NaN for the rest."""
         scalars = ("e3", "theta_r")
         values = {k: jnp.full((), jnp.nan) if k in scalars else nan2() for k in cls._fields}
@@ -71,7 +74,7 @@ class ControllerSignals(NamedTuple):
         return cls(**{**values, "e1": e1, "e2": e2, **known})
 
 
-def nan2() -> Array:
+def nan2() -> Vec2:
     return jnp.full((2,), jnp.nan)
 
 
@@ -79,16 +82,16 @@ class FollowerController(eqx.Module):
     """Abstract base: one follower's controller; leaves may carry a leading follower axis."""
 
     @abc.abstractmethod
-    def initial_state(self, m: Measurement, received: Array):
+    def initial_state(self, m: Measurement, received: Vec3):
         """The controller state at t = 0."""
 
     @abc.abstractmethod
     def __call__(
-        self, state, m: Measurement, received: Array
-    ) -> tuple[Array, object, ControllerSignals]:
+        self, state, m: Measurement, received: Vec3
+    ) -> tuple[Vec2, object, ControllerSignals]:
         """(torque (right, left), state time-derivative, recorded signals)."""
 
-    def velocity_command(self, state) -> Array:
+    def velocity_command(self, state) -> Vec2:
         """The (v [m/s], omega [rad/s]) command for a velocity-driven plant (`plant =
         "kinematic"`): a function of the controller's own state only, so that the velocity it
         sets is known before the measurement it is fed back through. A controller that only

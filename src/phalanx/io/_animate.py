@@ -64,6 +64,7 @@ def write_animation(
     encoder or an empty result."""
     out = Path(out)
     suffix = out.suffix.lower()
+    writer: animation.AbstractMovieWriter
     if suffix == ".gif":
         writer = animation.PillowWriter(fps=fps)
     elif suffix == ".mp4":

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import pathlib
 from collections.abc import Mapping
+from typing import cast
 
 import numpy as np
 import xarray as xr
@@ -96,7 +97,7 @@ def compare_trajectories(results: Mapping[str, xr.Dataset], ax: Axes | None = No
         ax = fig.subplots()
     elif not isinstance(ax, Axes):
         raise PlotError(f"compare_trajectories: ax must be None or one Axes, got {ax!r}")
-    fig = ax.get_figure()
+    fig = cast(Figure, ax.get_figure())  # stubs: also a SubFigure, or None off any figure
     colors = _colors(results)
     first = next(iter(results.values()))
     root = int(first.robot.values[first.leader.values < 0][0])

@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 import pathlib
 from collections.abc import Callable, Sequence
-from typing import Any, NamedTuple
+from typing import Any, Literal, NamedTuple, cast
 
 import numpy as np
 import xarray as xr
@@ -30,6 +30,7 @@ from matplotlib.axes import Axes
 from matplotlib.collections import LineCollection, PolyCollection
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
+from matplotlib.typing import LineStyleType
 
 from .._errors import PlotError
 
@@ -108,7 +109,13 @@ def _finish(
     return fig
 
 
-def _style_proxy(label: str, linestyle: str = "-", color: str = "k") -> Line2D:
+def _figure_of(ax: Axes) -> Figure:
+    """The figure `ax` is drawn on. Typed as a Figure: matplotlib's stubs also allow a SubFigure
+    (an Axes of a subfigure, which draws and saves alike) and None (an Axes on no figure)."""
+    return cast(Figure, ax.get_figure())
+
+
+def _style_proxy(label: str, linestyle: LineStyleType = "-", color: str = "k") -> Line2D:
     """A legend-only line explaining a line style (not added to any axes)."""
     return Line2D([], [], color=color, linestyle=linestyle, label=label)
 
@@ -187,7 +194,8 @@ def _triangle(x: float, y: float, theta: float, size: float) -> np.ndarray:
 
 
 # ------------------------------------------------------------------ panels and `ax=`
-STYLES = ("-", "--", ":", "-.")  # the panels of an overlay (one Axes for several panels)
+# the panels of an overlay (one Axes for several panels)
+STYLES: tuple[Literal["-", "--", ":", "-."], ...] = ("-", "--", ":", "-.")
 
 
 class Panel(NamedTuple):
@@ -253,7 +261,7 @@ def _draw(
             p.draw(a, ds, "-", True)
             _label_axes(a, ds, p.ylabel, p.caption)
         axes[0].legend(fontsize="small")
-    return axes[0].get_figure()
+    return _figure_of(axes[0])
 
 
 _STYLE_NAMES = {"-": "solid", "--": "dashed", ":": "dotted", "-.": "dash-dot"}
@@ -287,7 +295,7 @@ def trajectories(
     if ax is None:
         return _finish(fig, ds, "Fig. 3 formation tracking", ncol=3)
     target.legend(fontsize="small")
-    return target.get_figure()
+    return _figure_of(target)
 
 
 def _draw_trajectories(ax: Axes, ds: xr.Dataset, snapshot_every: float) -> None:
@@ -431,7 +439,7 @@ def rbf_outputs(ds: xr.Dataset, ax: AxesArg = None) -> Figure:
             p.draw(ax, ds, "-", True)
         _label_axes(ax, ds, "RBFN output [N m]")
         ax.legend(handles=[*ax.get_legend_handles_labels()[0], *proxies], fontsize="small")
-        return ax.get_figure()
+        return _figure_of(ax)
     ncols = 2 if len(followers) > 1 else 1
     nrows = max(1, math.ceil(len(followers) / ncols))
     return _draw(ds, panels, ax, "rbf_outputs", "Fig. 7 RBFN outputs", (nrows, ncols),

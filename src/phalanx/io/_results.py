@@ -59,7 +59,10 @@ def to_dataset(built: BuiltScenario, traj: Trajectory) -> xr.Dataset:
         values = np.asarray(field_of(rec, var.source))
         values = values if var.column is None else values[..., var.column]
         values = per_robot(values) if var.followers_only else values
-        attrs = {"long_name": var.long_name, **({"units": var.units} if var.units else {})}
+        attrs: dict[str, str | float | int] = {
+            "long_name": var.long_name,
+            **({"units": var.units} if var.units else {}),
+        }
         data[var.name] = (("time", *var.dims), values, attrs)
     leader = np.full(n, -1)
     leader[fol] = [built.robot_ids[k] for k in loop.leaders]

@@ -24,7 +24,8 @@ import abc
 from typing import Any, ClassVar, Literal
 
 import equinox as eqx
-from jaxtyping import Array, Float
+
+from .._shapes import Vec2, Vec3
 
 
 class Plant(eqx.Module):
@@ -33,17 +34,17 @@ class Plant(eqx.Module):
     input: ClassVar[Literal["torque", "velocity"]]
 
     @abc.abstractmethod
-    def initial_state(self, pose: Float[Array, 3], velocity: Float[Array, 2]) -> Any:
+    def initial_state(self, pose: Vec3, velocity: Vec2) -> Any:
         """The state at t = 0 from the scenario's initial pose and velocity."""
 
     @abc.abstractmethod
-    def pose(self, state: Any) -> Float[Array, 3]:
+    def pose(self, state: Any) -> Vec3:
         """(x [m], y [m], theta [rad]) of the axle centre."""
 
     @abc.abstractmethod
-    def velocity(self, state: Any, command: Float[Array, 2] | None) -> Float[Array, 2]:
+    def velocity(self, state: Any, command: Vec2 | None) -> Vec2:
         """(v [m/s], omega [rad/s]); `command` is given to velocity plants only."""
 
     @abc.abstractmethod
-    def rates(self, state: Any, command: Float[Array, 2], disturbance: Float[Array, 2]) -> Any:
+    def rates(self, state: Any, command: Vec2, disturbance: Vec2) -> Any:
         """The time derivative of `state` under `command` and the wheel disturbance."""

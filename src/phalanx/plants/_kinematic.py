@@ -15,14 +15,15 @@ from typing import ClassVar, Literal
 
 import equinox as eqx
 import jax.numpy as jnp
-from jaxtyping import Array, Float
+from jaxtyping import Array
 
+from .._shapes import Vec3
 from ..robots._kinematics import unicycle_rates
 from ._base import Plant
 
 
 class KinematicState(eqx.Module):
-    pose: Float[Array, 3]  # (x, y, theta)
+    pose: Vec3  # (x, y, theta)
 
 
 class KinematicUnicycle(Plant):

@@ -6,16 +6,16 @@ from __future__ import annotations
 from typing import ClassVar, Literal
 
 import equinox as eqx
-from jaxtyping import Array, Float
 
+from .._shapes import Vec2, Vec3
 from ..robots._dynamics import RobotParams, velocity_derivative
 from ..robots._kinematics import unicycle_rates
 from ._base import Plant
 
 
 class TorqueState(eqx.Module):
-    pose: Float[Array, 3]  # (x, y, theta)
-    velocity: Float[Array, 2]  # (v, omega)
+    pose: Vec3  # (x, y, theta)
+    velocity: Vec2  # (v, omega)
 
 
 class TorqueUnicycle(Plant):

@@ -7,7 +7,7 @@ a scenario file.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import NamedTuple, TypeVar
 
 import jax
 import jax.numpy as jnp
@@ -30,6 +30,8 @@ from ..sim._simulate import Guards, SolverSettings
 from ._kinds import SignalTable
 from ._load import resolve
 from ._schema import RobotParamsSpec, Scenario
+
+_T = TypeVar("_T")
 
 
 @dataclass(frozen=True)
@@ -70,7 +72,7 @@ def structure_of(tree) -> tuple:
     )
 
 
-def stack_by_structure(items: list) -> list[tuple[tuple[int, ...], object]]:
+def stack_by_structure(items: list[_T]) -> list[tuple[tuple[int, ...], _T]]:
     """(positions, stacked object) per structure, in order of first appearance: the objects of
     one structure stacked along a new leading axis of their leaves (float64 arrays)."""
     groups: dict[tuple, list[int]] = {}

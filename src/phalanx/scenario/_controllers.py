@@ -8,9 +8,10 @@ stacked into one controller and evaluated together under vmap (scenario/_build.p
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import Annotated, Literal, cast
 
 import numpy as np
+from jax import Array
 from pydantic import Field
 
 from .. import _registry
@@ -22,13 +23,16 @@ from ..control.baselines._exact_model import ExactModelController
 from ..control.baselines._kinematic import KinematicController, KinematicGains
 from ..control.baselines._sliding_mode import SlidingModeController, SlidingModeGains
 from ..robots._dynamics import PAPER_ROBOT, RobotParams
-from ._kinds import ControllerTable
+from ._kinds import ControllerTable, KindTable
 from ._types import Finite, NonNegative, Positive, Strict
 
 
-def leaf(value) -> np.ndarray:
-    """An option value as an engine leaf: a float64 array (stacked over followers later)."""
-    return np.asarray(value, dtype=np.float64)
+def leaf(value) -> Array:
+    """An option value as an engine leaf: a float64 array (stacked over followers later).
+
+    A numpy array, typed as the jax Array the engine's eqx.Module fields declare: they hold it
+    as it is until jit turns it into one."""
+    return cast(Array, np.asarray(value, dtype=np.float64))
 
 
 SECURE_GAINS = ("k1", "k2", "k3", "k4", "gamma_v", "gamma_w", "gamma_1", "gamma_2",
@@ -91,7 +95,7 @@ class DscRbfnSpec(SecureSpec):
     """Baseline: the same DSC + RBFN design without attack compensation (a_hat fixed at 0)."""
 
     kind: Literal["dsc-rbfn"] = "dsc-rbfn"  # type: ignore[assignment]
-    attack_compensation: Literal[False] = False  # type: ignore[assignment]
+    attack_compensation: Literal[False] = False
 
     @property
     def compensates(self) -> bool:
@@ -217,7 +221,7 @@ for _kind, _impl, _spec, _build in (
     _registry.controllers.register(_kind, _impl, _spec, _build, origin="phalanx")
 
 
-def merge_table(table_cls: type[ControllerTable], default, override: dict):
+def merge_table(table_cls: type[KindTable], default, override: dict):
     """A follower's table: `override` merged into `default` (tables merged key by key); an
     override with a different `kind` starts from that kind's defaults instead."""
     kind = override.get("kind", default.kind)

@@ -19,7 +19,7 @@ from typing import Annotated, Any, ClassVar
 
 import pydantic
 from pydantic import Field, model_validator
-from pydantic_core import PydanticCustomError
+from pydantic_core import InitErrorDetails, PydanticCustomError
 from pydantic_core import ValidationError as CoreValidationError
 
 from .. import _registry
@@ -65,9 +65,13 @@ class KindTable(Strict):
         try:
             return kind.table.model_validate(value)
         except pydantic.ValidationError as exc:
-            errors = []
+            errors: list[InitErrorDetails] = []
             for err in exc.errors(include_url=False):
-                line = {"type": err["type"], "loc": (name, *err["loc"]), "input": err["input"]}
+                line: InitErrorDetails = {
+                    "type": err["type"],
+                    "loc": (name, *err["loc"]),
+                    "input": err["input"],
+                }
                 if "ctx" in err:
                     line["ctx"] = err["ctx"]
                 errors.append(line)

@@ -37,16 +37,18 @@ class KinematicPlantSpec(PlantTable):
 
 def build_torque(spec: TorquePlantSpec, body) -> TorqueUnicycle:
     """`body`: the robot's physical parameters (scenario `robot_params` with its `params`)."""
+    # numpy leaves for the eqx.Module's Array fields (jit turns them into jax arrays)
     return TorqueUnicycle(
         RobotParams(
-            **{k: np.asarray(getattr(body, k), np.float64) for k in RobotParams.__annotations__}
+            **{k: np.asarray(getattr(body, k), np.float64) for k in RobotParams.__annotations__}  # type: ignore[arg-type]
         )
     )
 
 
 def build_kinematic(spec: KinematicPlantSpec, body) -> KinematicUnicycle:
     return KinematicUnicycle(
-        v_max=np.asarray(spec.v_max, np.float64), w_max=np.asarray(spec.w_max, np.float64)
+        v_max=np.asarray(spec.v_max, np.float64),  # type: ignore[arg-type]  # as build_torque
+        w_max=np.asarray(spec.w_max, np.float64),  # type: ignore[arg-type]
     )
 
 

@@ -33,7 +33,7 @@ def _format_loc(loc: tuple) -> str:
     return out
 
 
-def did_you_mean(word: str, options) -> str:
+def did_you_mean(word: str | int, options) -> str:
     close = difflib.get_close_matches(str(word), [str(o) for o in options], n=1, cutoff=0.6)
     return f" (did you mean {close[0]!r}?)" if close else ""
 

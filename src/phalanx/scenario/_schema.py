@@ -90,7 +90,9 @@ class UniformDist(Strict):
     @property
     def support(self) -> tuple[float, float]:
         if self.low is not None:
+            assert self.high is not None  # _one_form: low and high together
             return self.low, self.high
+        assert self.nominal is not None and self.relative is not None  # _one_form: or these
         a, b = self.nominal * (1 - self.relative), self.nominal * (1 + self.relative)
         return min(a, b), max(a, b)
 
@@ -150,30 +152,29 @@ class RobotParamsSpec(Strict):
     """Physical parameters (paper's reference [30]); SI units. Each may be a distribution,
     sampled by `resolve` (from sim.seed, the robot id and the parameter name)."""
 
-    R: param(True) = 0.75
-    r: param(True) = 0.15
-    c: param(False) = 0.3
-    m_b: param(True) = 30.0
-    m_w: param(True) = 1.0
-    J_c: param(True) = 15.625
-    J_w: param(True) = 0.005
-    J_m: param(False) = 0.0025
-    d1: param(False) = 5.0
-    d2: param(False) = 5.0
+    # param(...), reference(...), LengthRef, AngleRef: pydantic types built when the module is
+    # imported, which mypy cannot evaluate as annotations
+    R: param(True) = 0.75  # type: ignore[valid-type]
+    r: param(True) = 0.15  # type: ignore[valid-type]
+    c: param(False) = 0.3  # type: ignore[valid-type]
+    m_b: param(True) = 30.0  # type: ignore[valid-type]
+    m_w: param(True) = 1.0  # type: ignore[valid-type]
+    J_c: param(True) = 15.625  # type: ignore[valid-type]
+    J_w: param(True) = 0.005  # type: ignore[valid-type]
+    J_m: param(False) = 0.0025  # type: ignore[valid-type]
+    d1: param(False) = 5.0  # type: ignore[valid-type]
+    d2: param(False) = 5.0  # type: ignore[valid-type]
 
     @classmethod
     def support(cls, name: str) -> Support:
         return next(m for m in cls.model_fields[name].metadata if isinstance(m, Support))
 
 
-RobotParamsOverride = create_model(
-    "RobotParamsOverride",
-    __base__=Strict,
-    **{
-        k: (param(RobotParamsSpec.support(k).strict, optional=True), None)
-        for k in RobotParamsSpec.model_fields
-    },
-)
+_override_fields: dict[str, Any] = {
+    k: (param(RobotParamsSpec.support(k).strict, optional=True), None)
+    for k in RobotParamsSpec.model_fields
+}
+RobotParamsOverride = create_model("RobotParamsOverride", __base__=Strict, **_override_fields)
 
 
 def _plant_shorthand(value):
@@ -287,7 +288,7 @@ def _chained(transitions: list):
 
 def reference(transition: type[_Transition], number, optional: bool):
     """A reference value: a number, one transition (a table) or a list of transitions."""
-    chain = Annotated[list[transition], Field(min_length=1), AfterValidator(_chained)]
+    chain = Annotated[list[transition], Field(min_length=1), AfterValidator(_chained)]  # type: ignore[valid-type]
     return tagged(None, optional, number=number, table=transition, list=chain)
 
 
@@ -298,14 +299,14 @@ AngleRef = reference(AngleTransition, Angle, optional=False)
 class EdgeSpec(Strict):
     leader: Annotated[int, Field(ge=0)]
     follower: Annotated[int, Field(ge=0)]
-    l_d: reference(LengthTransition, Positive, optional=True) = None
-    psi_d: reference(AngleTransition, Angle, optional=True) = None
+    l_d: reference(LengthTransition, Positive, optional=True) = None  # type: ignore[valid-type]
+    psi_d: reference(AngleTransition, Angle, optional=True) = None  # type: ignore[valid-type]
     sensor_offset: Positive | None = None
 
 
 class FormationSpec(Strict):
-    l_d: LengthRef = 3.0
-    psi_d: AngleRef = 0.0
+    l_d: LengthRef = 3.0  # type: ignore[valid-type]
+    psi_d: AngleRef = 0.0  # type: ignore[valid-type]
     sensor_offset: Positive = 0.3
     edges: list[EdgeSpec] = Field(min_length=1)
 

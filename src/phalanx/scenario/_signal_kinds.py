@@ -57,6 +57,7 @@ class _Periodic(SignalTable):
     def hz(self) -> float:
         if self.frequency is not None:
             return self.frequency
+        assert self.angular_frequency is not None  # _one_frequency: exactly one is given
         return self.angular_frequency / (2.0 * math.pi)
 
 

@@ -133,7 +133,7 @@ def simulate_batch(
             jnp.asarray(padded_times(ts, chunk, sample_width)), settings, guards,
         )  # fmt: skip
         out = jax.device_get(out)
-        for k in np.nonzero(active)[0]:
+        for k in map(int, np.nonzero(active)[0]):
             active[k] = logs[k].add(loops[k], chunk, ts, _lane(out, k), guards)
         ys = out.final
         if on_chunk is not None:

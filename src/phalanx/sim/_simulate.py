@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import diffrax
 import equinox as eqx
@@ -23,7 +23,7 @@ from jax import Array
 from jax.flatten_util import ravel_pytree
 
 from ..formation._geometry import pair_geometry
-from ._closed_loop import ClosedLoop, FleetState, Record
+from ._closed_loop import ClosedLoop, ControllerGroup, FleetState, PlantGroup, Record
 from ._solvers import ADAPTIVE_SOLVERS, FIXED_SOLVERS
 
 
@@ -41,13 +41,18 @@ class SolverSettings:
     # not depend on t_final
 
 
-@dataclasses.dataclass(frozen=True)
-class Guards:
-    """Limits beyond which a run is declared failed."""
+def _f64(x) -> np.ndarray:
+    return np.asarray(x, dtype=np.float64)
 
-    min_distance: float = 0.05  # [m] leader-follower distance l (the controller divides by l)
-    max_speed: float = 50.0  # [m/s] or [rad/s]
-    max_position: float = 1.0e5  # [m]
+
+class Guards(eqx.Module):
+    """Limits beyond which a run is declared failed. Arrays, not compile-time constants: runs
+    that differ only in their limits share one compiled program."""
+
+    # [m] leader-follower distance l (the controller divides by l)
+    min_distance: np.ndarray | float = eqx.field(default=0.05, converter=_f64)
+    max_speed: np.ndarray | float = eqx.field(default=50.0, converter=_f64)  # [m/s], [rad/s]
+    max_position: np.ndarray | float = eqx.field(default=1.0e5, converter=_f64)  # [m]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -110,12 +115,14 @@ class ChunkOutput(NamedTuple):
 
     record: Record  # leaves (samples, ...)
     final: FleetState  # the state at t_end
-    t_end: Array  # where the solve stopped (t1, unless it stopped early)
-    successful: Array  # bool: diffrax.RESULTS.successful (a guard stop is successful too)
-    max_steps_reached: Array  # bool: diffrax.RESULTS.max_steps_reached
-    stopped_by_guard: Array  # bool: a guard event ended the solve
-    num_accepted: Array
-    num_rejected: Array
+    # arrays of a solve (numpy after jax.device_get); numpy arrays and ints in the probe of
+    # `failed_at_start`
+    t_end: Array | np.ndarray  # where the solve stopped (t1, unless it stopped early)
+    successful: Array | np.ndarray  # bool: diffrax.RESULTS.successful (a guard stop is too)
+    max_steps_reached: Array | np.ndarray  # bool: diffrax.RESULTS.max_steps_reached
+    stopped_by_guard: Array | np.ndarray  # bool: a guard event ended the solve
+    num_accepted: Array | int
+    num_rejected: Array | int
 
 
 def _rms_norm(x: Array) -> Array:
@@ -143,6 +150,7 @@ def solve_chunk(loop, y0, t0, t1, ts, settings, guards) -> ChunkOutput:
     """
     flat0, unflatten = ravel_pytree(y0)
     term = diffrax.ODETerm(lambda t, y, args: ravel_pytree(args.vector_field(t, unflatten(y)))[0])
+    controller: diffrax.AbstractStepSizeController
     if settings.method in ADAPTIVE_SOLVERS:
         solver = ADAPTIVE_SOLVERS[settings.method]()
         controller = diffrax.PIDController(rtol=settings.rtol, atol=settings.atol, norm=_rms_norm)
@@ -285,7 +293,7 @@ def integrate(
     t_final: float,
     sample_rate: float = 100.0,
     settings: SolverSettings = SolverSettings(),
-    guards: Guards = Guards(),
+    guards: Guards | None = None,
     on_progress: Callable[[float], None] | None = None,
 ) -> Trajectory:
     """Integrate `loop` from `y0` over [0, t_final]; outputs sampled at `sample_rate` Hz.
@@ -294,6 +302,7 @@ def integrate(
     program; `on_progress(fraction)` is called after each. A guard violation, a solver failure
     or Ctrl-C ends the run early and the samples computed so far are returned.
     """
+    guards = Guards() if guards is None else guards
     ts = sample_times(t_final, sample_rate)
     chunks = plan_chunks(ts, loop.discontinuities(), settings.segment)
     width = max(len(c.samples) for c in chunks)
@@ -336,7 +345,7 @@ def _diagnose(loop: ClosedLoop, out: ChunkOutput, t_end: float, guards: Guards) 
     for key in ("distance", "speed", "position"):
         bad = np.atleast_1d(violations[key])
         if bad.any():
-            robot = int(np.array(loop.followers)[np.argmax(bad)])
+            robot: int | None = int(np.array(loop.followers)[np.argmax(bad)])
             return Failure(t_end, robot, *_GUARD_TEXT[key])
     # A solver failure: the last accepted state is finite; say whose derivative is not.
     deriv = loop.vector_field(jnp.asarray(t_end), y_last)
@@ -354,7 +363,10 @@ def _diagnose(loop: ClosedLoop, out: ChunkOutput, t_end: float, guards: Guards) 
 def _first_nonfinite_robot(loop: ClosedLoop, y: FleetState) -> int | None:
     n_f = len(loop.followers)
     bad = np.zeros(n_f, bool)
-    groups = [*zip(loop.plants, y.plants, strict=True), *zip(loop.controllers, y.ctrl, strict=True)]
+    groups: list[tuple[PlantGroup | ControllerGroup, Any]] = [
+        *zip(loop.plants, y.plants, strict=True),
+        *zip(loop.controllers, y.ctrl, strict=True),
+    ]
     for group, state in groups:
         for leaf in jax.tree.leaves(state):
             rows = np.asarray(~jnp.isfinite(leaf)).reshape(len(group.slots), -1).any(axis=1)

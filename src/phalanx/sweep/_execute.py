@@ -10,11 +10,15 @@ from __future__ import annotations
 import json
 import time
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 import xarray as xr
 
 from .._config import float64, set_process_defaults
+
+if TYPE_CHECKING:
+    from ..scenario._build import BuiltScenario
 
 
 @dataclass(frozen=True)
@@ -125,7 +129,7 @@ class _Collected:
     def dataset(self) -> xr.Dataset:
         job = self.job
         overrides = np.array([json.dumps(list(o)) for o in job.overrides]).astype(str)
-        data = {
+        data: dict[str, tuple[tuple[str, ...], np.ndarray]] = {
             "status": (("run",), np.array(self.status, dtype="U8")),
             "error": (("run",), np.array(self.error, dtype=object).astype(str)),
             "overrides": (("run",), overrides),
@@ -142,13 +146,13 @@ class _Collected:
         return xr.Dataset(data, coords=coords)
 
 
-def _build_runs(job: ChunkJob, kept: _Collected) -> dict[int, object]:
+def _build_runs(job: ChunkJob, kept: _Collected) -> dict[int, BuiltScenario]:
     """Each run's built scenario; a run that does not validate is kept as "invalid"."""
     from .._errors import ScenarioError
     from ..scenario._build import build
     from ._spec import scenario_from
 
-    builts: dict[int, object] = {}
+    builts: dict[int, BuiltScenario] = {}
     for k, (run, ovr) in enumerate(zip(job.runs, job.overrides, strict=True)):
         try:
             builts[k] = build(scenario_from(job.base_toml, list(ovr), f"run {run}"))
@@ -159,7 +163,7 @@ def _build_runs(job: ChunkJob, kept: _Collected) -> dict[int, object]:
     return builts
 
 
-def _batches(builts: dict[int, object], width: int) -> list[list[int]]:
+def _batches(builts: dict[int, BuiltScenario], width: int) -> list[list[int]]:
     """Runs of one structure (one compiled program) in batches of `width` lanes."""
     from ..sim._batch import structure_key
 

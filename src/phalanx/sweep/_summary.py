@@ -222,7 +222,9 @@ def drivers(ds: xr.Dataset, attrs: dict, alpha: float = 0.05) -> pd.DataFrame:
         cell_rows = []
         for m in attrs["metrics"]:
             vals = ds[m].values[sel]  # (runs, followers)
-            groups = [(int(f), vals[:, j]) for j, f in enumerate(ds.follower.values)]
+            groups: list[tuple[int | str, np.ndarray]] = [
+                (int(f), vals[:, j]) for j, f in enumerate(ds.follower.values)
+            ]
             if vals.size:
                 groups.append(("mean", fleet_mean(vals)))
             for who, y in groups:
@@ -238,6 +240,7 @@ def drivers(ds: xr.Dataset, attrs: dict, alpha: float = 0.05) -> pd.DataFrame:
                     elif use.all():  # the usual case: ranks of each input computed once
                         if key not in x_ranks:
                             x_ranks[key] = _ranks(x)
+                        assert y_ranks is not None  # use.all() implies y_ok.all()
                         measure, value = "spearman", _pearson(x_ranks[key], y_ranks)
                     else:
                         measure, value = "spearman", spearman(x[use], y[use])

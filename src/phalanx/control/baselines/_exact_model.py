@@ -52,6 +52,7 @@ class ExactModelController(FollowerController):
     def __call__(self, state: FilteredVelocityState, m: Measurement, received: Array):
         g = self.gains
         e1, e2, v_ref = lpsi_velocity(m, self._clean(m), g.k1, g.k2, v_max=g.v_max, w_max=g.w_max)
+        assert m.oracle is not None  # _clean raised otherwise
         v_f_dot = filter_rate(state.v_f, v_ref, g.filter_time)
         accel = v_f_dot + g.k_v * (state.v_f - m.velocity)
         tau = computed_torque(m.oracle.params, m.velocity, accel) + m.oracle.tau_d
