@@ -46,7 +46,7 @@ def test_attacked_flags_follow_the_attack():
     assert flags[:, 1].sum() == 21  # t = 1.0, 1.1, ..., 3.0
 
 
-@pytest.mark.parametrize(("every", "frames"), [(1, 31), (4, 8)])
+@pytest.mark.parametrize(("every", "frames"), [pytest.param(1, 31, marks=pytest.mark.slow), (4, 8)])
 def test_gif_has_the_expected_number_of_frames(tmp_path, every, frames):
     path, n = anim.write_animation(synthetic_result(), tmp_path / "f.gif", fps=10, every=every)
     assert n == frames == len(anim.frame_indices(31, every))

@@ -37,6 +37,7 @@ def compared(tmp_path_factory):
     return out, r
 
 
+@pytest.mark.slow
 def test_compare_writes_table_and_files(compared):
     out, r = compared
     assert r.exit_code == 0, (r.output, r.exception)
@@ -52,6 +53,7 @@ def test_compare_writes_table_and_files(compared):
     assert "## Findings" in report and "a_hat_v" in report and "compare_errors.png" in report
 
 
+@pytest.mark.slow
 def test_runs_share_the_attack_and_differ_in_controller(compared):
     out, _ = compared
     a, b = load(out / "secure" / "result.nc"), load(out / "dsc-rbfn" / "result.nc")
@@ -60,6 +62,7 @@ def test_runs_share_the_attack_and_differ_in_controller(compared):
     assert (b.a_hat_v.sel(robot=[1, 2, 3, 4]) == 0).all()
 
 
+@pytest.mark.slow
 def test_attack_compensation_earns_its_keep(compared):
     """Measured (30 s, t >= 10 s, mean over followers): RMS e1 secure 0.0093 m against
     dsc-rbfn 0.30 m (32x), RMS e2 0.0155 against 0.153 rad (10x). Asserted: at least 5x."""
@@ -89,6 +92,7 @@ def test_compare_rejects_unknown_kind(tmp_path):
     assert "'pid'" in r.stderr and "sliding-mode" in r.stderr
 
 
+@pytest.mark.slow
 def test_findings_say_undetermined_when_no_window_resolves_chattering(compared):
     from phalanx.analysis._report import findings
 

@@ -84,6 +84,7 @@ def test_attack_bound_estimates_exceed_the_true_bound(sine):
     np.testing.assert_allclose(np.abs(f.attack_v).max("time"), 1.0, atol=1e-3)
 
 
+@pytest.mark.slow
 def test_runs_are_bit_identical():
     a = _run("paper-impulse", ["sim.t_final=1.0"])
     b = _run("paper-impulse", ["sim.t_final=1.0"])

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import re
-import subprocess
-import sys
 import tomllib
 
 import numpy as np
@@ -167,20 +165,3 @@ def test_save_overwrites_an_existing_result(ds, tmp_path):
     path.write_bytes(b"old")
     save(ds, path)
     xr.testing.assert_identical(load(path), ds)
-
-
-def test_library_api_is_float64_without_importing_phalanx_jax():
-    code = (
-        "from phalanx.scenario._build import build\n"
-        "from phalanx.scenario._load import load_scenario\n"
-        "b = build(load_scenario('paper-sine'))\n"
-        "print(b.y0.leader_pose.dtype, b.loop.sensor_offset.dtype)\n"
-    )
-    out = subprocess.run(
-        [sys.executable, "-W", "error::UserWarning", "-c", code],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-    assert out.returncode == 0, out.stderr[-2000:]
-    assert out.stdout.split() == ["float64", "float64"]

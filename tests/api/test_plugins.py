@@ -165,6 +165,7 @@ def mixed_run():
     return scn, px.simulate(scn)
 
 
+@pytest.mark.slow
 def test_registered_kinds_build_and_run(mixed_run):
     scn, ds = mixed_run
     assert scn.controller_for(1).kind == KIND and scn.controller_for(1).kp == 4.0
@@ -179,6 +180,7 @@ def test_registered_kinds_build_and_run(mixed_run):
     assert set(np.round(a, 12)) == {0.5, -0.5}  # the square wave, on robot 0's links
 
 
+@pytest.mark.slow
 def test_registered_signal_round_trips_through_the_resolved_scenario(mixed_run):
     scn, _ = mixed_run
     again = px.load_scenario(tomllib.loads(scn.to_toml()))

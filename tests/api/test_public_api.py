@@ -97,6 +97,7 @@ def _run(code: str) -> subprocess.CompletedProcess:
     )  # fmt: skip
 
 
+@pytest.mark.slow
 def test_import_leaves_jax_global_config_alone_and_simulate_is_float64():
     out = _run(
         """
@@ -112,6 +113,7 @@ def test_import_leaves_jax_global_config_alone_and_simulate_is_float64():
     assert out.stdout.split() == ["float64", "float64"]
 
 
+@pytest.mark.slow
 def test_solve_chunk_refuses_float32():
     out = _run(
         """

@@ -47,12 +47,14 @@ def test_every_kind_is_registered():
     assert controller_registry.names()[: len(own)] == own  # a test may have registered more
 
 
+@pytest.mark.slow
 def test_mixed_scenario_builds_one_group_per_kind(clean_run):
     scn, _ = clean_run
     assert [scn.controller_for(r).kind for r in (1, 2, 3, 4)] == [KIND_OF[r] for r in (1, 2, 3, 4)]
     assert len(build(scn).loop.controllers) == 4
 
 
+@pytest.mark.slow
 def test_each_controller_converges_without_attack_or_disturbance(clean_run):
     """Measured on this run, max |e| over t in [15, 20] s: kinematic 1e-12, exact-model 8e-12,
     sliding-mode 3e-11 (exponential rates k1 = k2 = 5 1/s and k_v = lam = 20 1/s, nominal model
@@ -71,6 +73,7 @@ def test_each_controller_converges_without_attack_or_disturbance(clean_run):
     assert float(np.abs(ds.e2.isel(time=0)).sel(robot=[1, 2, 3, 4]).min()) > 0.5
 
 
+@pytest.mark.slow
 def test_baselines_record_no_attack_estimate(clean_run):
     _, ds = clean_run
     for rid in (1, 2, 3):

@@ -244,6 +244,9 @@ def _setup(m, received, seed, compensation=True, a_hat=None):
 @given(measurements, received_data, st.integers(0, 2**32 - 1))
 def test_torque_and_update_laws(m, received, seed):
     ctrl, state, ref = _setup(m, received, seed)
+    # e2 = +-pi: the wrap may give either end (math.remainder -pi, the controller's (-pi, pi]
+    # +pi), both correct; the boundary has its own test (hypothesis found theta = pi, phi = 0)
+    assume(abs(ref["e2"]) < math.pi - 1e-9)
     tau, rates, sig = control(ctrl, state, make_measurement(**m), jnp.asarray(received))
     g, e1, e2, e3, e4 = ref["g"], ref["e1"], ref["e2"], ref["e3"], ref["e4"]
     phi_basis, alpha = ref["phi_basis"], ref["alpha"]

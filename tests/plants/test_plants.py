@@ -76,6 +76,7 @@ def mixed():
     return built, to_dataset(built, traj), traj
 
 
+@pytest.mark.slow
 def test_mixed_fleet_has_one_plant_group_per_kind(mixed):
     built, _, traj = mixed
     assert traj.failure is None
@@ -83,6 +84,7 @@ def test_mixed_fleet_has_one_plant_group_per_kind(mixed):
     assert kinds == {"KinematicUnicycle": (0, 2), "TorqueUnicycle": (1, 3)}
 
 
+@pytest.mark.slow
 def test_kinematic_followers_move_with_their_filtered_virtual_control(mixed):
     _, ds, _ = mixed
     for rid in (1, 3):
@@ -95,6 +97,7 @@ def test_kinematic_followers_move_with_their_filtered_virtual_control(mixed):
         assert np.isfinite(ds.sel(robot=rid).tau.values).all()
 
 
+@pytest.mark.slow
 def test_kinematic_paper_sine_holds_the_formation(mixed):
     _, ds, _ = mixed
     late = ds.sel(time=slice(10, None), robot=[1, 2, 3, 4])

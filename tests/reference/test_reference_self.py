@@ -65,6 +65,7 @@ def test_initial_formation_errors_by_hand() -> None:
     np.testing.assert_allclose(out["e4"][0], -out["alpha"][0], rtol=0, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_output_shapes(short_run: dict[str, np.ndarray]) -> None:
     T = short_run["time"].size
     assert short_run["time"].shape == (T,)
@@ -77,6 +78,7 @@ def test_output_shapes(short_run: dict[str, np.ndarray]) -> None:
     assert all(np.all(np.isfinite(v)) for v in short_run.values())
 
 
+@pytest.mark.slow
 def test_leader_follows_its_profile(short_run: dict[str, np.ndarray]) -> None:
     t = short_run["time"]
     np.testing.assert_allclose(short_run["v"][:, 0], 0.25 * (1 - np.cos(np.pi * t / 5)))
@@ -87,6 +89,7 @@ def test_leader_follows_its_profile(short_run: dict[str, np.ndarray]) -> None:
     np.testing.assert_allclose(short_run["y"][:, 0], s / np.sqrt(2), rtol=0, atol=1e-10)
 
 
+@pytest.mark.slow
 def test_kinematics_eq2(short_run: dict[str, np.ndarray]) -> None:
     v, w, th = short_run["v"], short_run["omega"], short_run["theta"]
     np.testing.assert_allclose(ddt(short_run["x"]), mid(v * np.cos(th)), rtol=0, atol=1e-6)
@@ -94,6 +97,7 @@ def test_kinematics_eq2(short_run: dict[str, np.ndarray]) -> None:
     np.testing.assert_allclose(ddt(th), mid(w), rtol=0, atol=1e-6)
 
 
+@pytest.mark.slow
 def test_leader_follower_rates_eq4(short_run: dict[str, np.ndarray]) -> None:
     """l' and psi' of eq. (4) (true, unattacked velocities) = d/dt of eq. (1) along the run."""
     out = short_run
@@ -115,6 +119,7 @@ def test_leader_follower_rates_eq4(short_run: dict[str, np.ndarray]) -> None:
         np.testing.assert_allclose(ddt(psi_from_poses), mid(psi_dot), rtol=0, atol=1e-5)
 
 
+@pytest.mark.slow
 def test_dynamics_eq3_and_controller_states(short_run: dict[str, np.ndarray]) -> None:
     """M v' + C(v) v + D v + tau_d = tau; the filter, theta_r and a_hat obey their laws."""
     out = short_run
@@ -158,6 +163,7 @@ def test_dynamics_eq3_and_controller_states(short_run: dict[str, np.ndarray]) ->
         np.testing.assert_allclose(ddt(ahw)[smooth], mid(ahw_dot)[smooth], rtol=0, atol=1e-6)
 
 
+@pytest.mark.slow
 def test_tighter_tolerance_changes_little(short_run: dict[str, np.ndarray]) -> None:
     """Default tolerances against rtol = 1e-11 (the fixture) over the first 2 s."""
     t = short_run["time"][::20]
@@ -204,6 +210,7 @@ def test_rbf_lattice() -> None:
     np.testing.assert_allclose(ref.rbf_activations(X).sum(), np.prod(per_axis), rtol=1e-13)
 
 
+@pytest.mark.slow
 def test_variants_before_first_pulse() -> None:
     t = np.linspace(0.0, 0.5, 11)
     impulse = ref.simulate_reference(t, attack="impulse")

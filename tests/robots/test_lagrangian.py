@@ -350,6 +350,7 @@ def test_reference_mass_matrix_is_a_pure_geometry_result():
 # ----------------------------------------------------------------------------- main comparison
 
 
+@pytest.mark.slow
 def test_velocity_derivative_matches_lagrangian_200_draws():
     """200 random robots, poses, velocities, torques and disturbances (batched phalanx call)."""
     rng = np.random.default_rng(20240613)

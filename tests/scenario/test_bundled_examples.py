@@ -38,6 +38,7 @@ def test_tree_20_is_a_deep_tree():
     assert max(depth(parent, r.id) for r in scn.robots) >= 4
 
 
+@pytest.mark.slow
 def test_tree_20_converges_on_a_short_horizon():
     built = build(load_scenario("tree-20", ["sim.t_final=15", "sim.sample_rate=10"]))
     traj = integrate(

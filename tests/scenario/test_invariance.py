@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -46,6 +47,7 @@ CLEAN = ["attacks=[]"]
 E1, E2 = None, None
 
 
+@pytest.mark.slow
 @settings(max_examples=3, deadline=None)
 @given(st.floats(-math.pi, math.pi), st.floats(-100.0, 100.0), st.floats(-100.0, 100.0))
 def test_rigid_motion_of_the_world_leaves_the_errors_unchanged(angle, dx, dy):
@@ -58,6 +60,7 @@ def test_rigid_motion_of_the_world_leaves_the_errors_unchanged(angle, dx, dy):
     assert np.max(np.abs(E1)) > 0.1  # the errors are not trivially zero
 
 
+@pytest.mark.slow
 def test_zero_amplitude_attacks_give_the_same_bits_as_no_attacks():
     zero = [
         f"attacks[{k}].signal.amplitude=0.0"

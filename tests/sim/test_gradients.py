@@ -17,6 +17,8 @@ from phalanx.scenario._build import build
 from phalanx.scenario._load import load_scenario
 from phalanx.sim._simulate import solve_chunk
 
+pytestmark = pytest.mark.slow  # reverse-mode compilation through diffrax: ~1 min a case
+
 T = 0.3
 
 

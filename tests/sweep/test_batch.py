@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import jax
 import numpy as np
+import pytest
 
 from phalanx.scenario._build import build
 from phalanx.scenario._load import load_scenario
@@ -32,6 +33,7 @@ def _same(a, b) -> bool:
     ) and np.array_equal(a.ts, b.ts)
 
 
+@pytest.mark.slow
 def test_lanes_are_independent_and_match_single_runs():
     a, b = _built(27.0, 0.3), _built(33.0, 2.0)
     assert structure_key(a.loop, a.y0, 1.0, 100.0, a.settings, a.guards) == structure_key(
@@ -49,6 +51,7 @@ def test_lanes_are_independent_and_match_single_runs():
     np.testing.assert_allclose(single.record.e1, ab[0].record.e1, rtol=0, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_failed_lane_does_not_disturb_others():
     a = _built(30.0, 0.0)
     bad = build(

@@ -11,6 +11,7 @@ import sys
 import time
 
 import numpy as np
+import pytest
 
 from phalanx.sweep import _store as store
 from phalanx.sweep._runner import run_sweep
@@ -35,6 +36,7 @@ rate = 2.0
 """
 
 
+@pytest.mark.slow
 def test_killed_sweep_resumes_with_every_run_once(tmp_path):
     sweep_file = tmp_path / "kill.toml"
     sweep_file.write_text(SWEEP)

@@ -69,6 +69,7 @@ def metric_bits(ds, names=("rms_e1", "max_e1", "rms_e2", "max_e2", "peak_tau")):
     return {m: store.bits(ds[m].values) for m in names}
 
 
+@pytest.mark.slow
 def test_store_content_and_failures_recorded(inline_store):
     ds = store.open_runs(inline_store)
     attrs = store.read_attrs(inline_store)
@@ -91,6 +92,7 @@ def test_store_content_and_failures_recorded(inline_store):
     assert (inline_store / "full" / "run-000004.nc").is_file()  # full_series_failed
 
 
+@pytest.mark.slow
 def test_replay_random_runs_bit_for_bit(inline_store):
     ds = store.open_runs(inline_store)
     rng = np.random.default_rng()
@@ -109,6 +111,7 @@ def test_replay_random_runs_bit_for_bit(inline_store):
         )
 
 
+@pytest.mark.slow
 def test_same_results_with_dask_workers_and_chunk_sizes(inline_store, tmp_path):
     ref = store.open_runs(inline_store)
     for workers, chunk in ((1, 3), (2, 1)):  # (worker processes, chunk size)
@@ -127,6 +130,7 @@ def test_same_results_with_dask_workers_and_chunk_sizes(inline_store, tmp_path):
         assert list(ds.overrides.values) == list(ref.overrides.values)
 
 
+@pytest.mark.slow
 def test_resume_refused_when_sweep_file_changed(inline_store, tmp_path):
     plan = load_sweep(write_sweep(tmp_path, 2, extra='description = "changed"\n'))
     with pytest.raises(SweepRefused, match="differs from the one the store was started with"):
@@ -135,12 +139,14 @@ def test_resume_refused_when_sweep_file_changed(inline_store, tmp_path):
         run_sweep(plan, inline_store, workers=0)
 
 
+@pytest.mark.slow
 def test_resume_of_complete_store_computes_nothing(inline_store):
     plan = load_sweep(inline_store.parent / "tiny.toml")
     report = run_sweep(plan, inline_store, resume=True, workers=0)
     assert report.computed == 0 and report.done_before == N_RUNS
 
 
+@pytest.mark.slow
 def test_summary_means_and_confidence_intervals(inline_store):
     ds = store.open_runs(inline_store)
     attrs = store.read_attrs(inline_store)
@@ -188,6 +194,7 @@ def assert_one_line_error(result, *fragments):
     assert "Traceback" not in result.output
 
 
+@pytest.mark.slow
 def test_cli_summary_and_replay(cli, inline_store, tmp_path):
     res = cli("summary", str(inline_store), "--figures", str(tmp_path / "fig"))
     assert res.exit_code == 0, res.output
@@ -212,6 +219,7 @@ def test_cli_summary_and_replay(cli, inline_store, tmp_path):
     assert_one_line_error(cli("replay", str(inline_store), "99"), "run 99 is not in")
 
 
+@pytest.mark.slow
 def test_cli_bad_input(cli, inline_store, tmp_path):
     assert_one_line_error(cli("sweep", str(tmp_path / "missing.toml")), "no such sweep file")
     bad = tmp_path / "bad.toml"
@@ -325,6 +333,7 @@ def test_bundled_chattering_sweep_reuses_the_monte_carlo_draws():
         assert damping.overrides(cell * 50 + 7)[1:] == damping.overrides(7)[1:]
 
 
+@pytest.mark.slow
 def test_sweep_keeps_comparison_metrics(tmp_path):
     """Chattering and attack-estimate metrics can be kept per run, and replay checks them."""
     from phalanx.analysis._metrics import comparison_table
