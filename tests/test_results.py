@@ -40,7 +40,8 @@ def ds(run):
 
 @pytest.fixture(scope="module")
 def saved(ds, tmp_path_factory):
-    path = save(ds, tmp_path_factory.mktemp("result") / "result.nc")
+    """Saved with every bit kept (the default rounds, see test_quantize.py)."""
+    path = save(ds, tmp_path_factory.mktemp("result") / "result.nc", significant_bits=52)
     return path, load(path)
 
 
@@ -55,7 +56,9 @@ def test_dims_and_coords(ds):
         assert ds[name].dims == ("time", "robot"), name
     for name in ("tau", "tau_d"):
         assert ds[name].dims == ("time", "robot", "wheel"), name
-    for name in ("alpha", "alpha_f", "e4", "rbf_out", "W_norm"):
+    for name in ("alpha_v", "alpha_w", "alpha_f_v", "alpha_f_w", "e4_v", "e4_w"):
+        assert ds[name].dims == ("time", "robot"), name
+    for name in ("rbf_out", "W_norm"):
         assert ds[name].dims == ("time", "robot", "channel"), name
     assert ds.leader.dims == ("robot",)
     assert ds.sensor_offset.dims == ("robot",)
@@ -81,7 +84,7 @@ def test_values_are_float64_and_followers_finite(ds):
 
 def test_root_leader_has_nan_follower_only_variables(ds):
     follower_only = [n for n, v in ds.data_vars.items() if "time" in v.dims and n not in KINEMATIC]
-    assert {"l", "e1", "e2", "e3", "tau", "alpha", "W_norm", "a_hat_v"} <= set(follower_only)
+    assert {"l", "e1", "e2", "e3", "tau", "alpha_v", "W_norm", "a_hat_v"} <= set(follower_only)
     for name in follower_only:
         assert np.all(np.isnan(ds[name].sel(robot=0).values)), name
     assert int(ds.leader.sel(robot=0)) == -1
@@ -163,5 +166,5 @@ def test_load_closes_the_file(saved, tmp_path):
 def test_save_overwrites_an_existing_result(ds, tmp_path):
     path = tmp_path / "result.nc"
     path.write_bytes(b"old")
-    save(ds, path)
+    save(ds, path, significant_bits=52)
     xr.testing.assert_identical(load(path), ds)

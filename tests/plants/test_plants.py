@@ -89,7 +89,8 @@ def test_kinematic_followers_move_with_their_filtered_virtual_control(mixed):
     _, ds, _ = mixed
     for rid in (1, 3):
         r = ds.sel(robot=rid)
-        alpha_f = r.alpha_f.values  # the secure controller's velocity command
+        # the secure controller's velocity command
+        alpha_f = np.stack([r.alpha_f_v.values, r.alpha_f_w.values], -1)
         applied = np.stack([np.clip(alpha_f[:, 0], -2, 2), np.clip(alpha_f[:, 1], -4, 4)], -1)
         np.testing.assert_allclose(np.stack([r.v, r.omega], -1), applied, rtol=0, atol=1e-12)
         assert np.isnan(r.tau.values).all() and np.isnan(r.tau_d.values).all()  # none applied

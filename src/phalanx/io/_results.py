@@ -2,6 +2,12 @@
 
 Dims: time [s], robot (robot ids), wheel (right, left), channel (linear, angular), field
 (theta, v, omega). Follower-only variables are NaN for the root leader.
+
+The file follows the CF conventions (1.11): every variable and coordinate has `long_name` and,
+where it is a number, `units` (UDUNITS); time is the T axis; the robots are the instances of
+a trajectory collection (CF chapter 9, `robot` is the `trajectory_id`). Floats are stored
+zlib-compressed and bit-rounded to what the solver's tolerance resolves (io/_quantize.py,
+CF section 8.4), unless `save(..., significant_bits=52)` keeps every bit.
 """
 
 from __future__ import annotations
@@ -21,9 +27,18 @@ from ..network._attacks import FIELDS
 from ..scenario._build import BuiltScenario
 from ..scenario._load import scenario_to_toml
 from ..sim._simulate import Trajectory
+from ._quantize import MANTISSA_BITS, bitround, bits_for_tolerance
 from ._variables import VARIABLES, field_of
 
 CHANNELS = ("linear", "angular")
+CONVENTIONS = "CF-1.8"  # the newest version the CF checker knows; quantization is from CF-1.11
+# CF requires a reference time; the run starts at 0 s, so the date is a placeholder (open_result
+# reads seconds; plain xarray decodes dates unless decode_times=False)
+TIME_REFERENCE = "s since 1970-01-01 00:00:00"
+LABELS = ("wheel", "channel", "field")  # stored as char arrays: the checker rejects vlen strings
+QUANTIZATION = "quantization_info"  # the CF 8.4 container variable
+ZLIB_LEVEL = 4  # levels above 4 save under 1 % more here and cost twice the time
+CHUNK_SAMPLES = 8192  # 64 KiB of float64: one robot's (and wheel's) series per chunk
 
 
 def git_commit() -> str:
@@ -32,12 +47,17 @@ def git_commit() -> str:
     try:
         out = subprocess.run(
             ["git", "-C", str(here), "rev-parse", "HEAD"],
-            capture_output=True, text=True, timeout=5, check=True,
-        )  # fmt: skip
+            capture_output=True,
+            text=True,
+            timeout=5,
+            check=True,
+        )
         dirty = subprocess.run(
             ["git", "-C", str(here), "status", "--porcelain", "--untracked-files=no"],
-            capture_output=True, text=True, timeout=5,
-        ).stdout.strip()  # fmt: skip
+            capture_output=True,
+            text=True,
+            timeout=5,
+        ).stdout.strip()
         return out.stdout.strip() + ("-dirty" if dirty else "")
     except (OSError, subprocess.SubprocessError):
         return "unknown"
@@ -59,19 +79,24 @@ def to_dataset(built: BuiltScenario, traj: Trajectory) -> xr.Dataset:
         values = np.asarray(field_of(rec, var.source))
         values = values if var.column is None else values[..., var.column]
         values = per_robot(values) if var.followers_only else values
-        attrs: dict[str, str | float | int] = {
-            "long_name": var.long_name,
-            **({"units": var.units} if var.units else {}),
-        }
-        data[var.name] = (("time", *var.dims), values, attrs)
+        var_attrs = {"long_name": var.long_name, "units": var.units}
+        data[var.name] = (("time", *var.dims), values, var_attrs)
     leader = np.full(n, -1)
     leader[fol] = [built.robot_ids[k] for k in loop.leaders]
     offset = np.full(n, np.nan)
     offset[fol] = np.asarray(loop.sensor_offset)
-    data["leader"] = (("robot",), leader, {"long_name": "robot id of the leader (-1: root)"})
-    data["sensor_offset"] = (("robot",), offset, {"units": "m", "long_name": "d_j"})
+    data["leader"] = (
+        ("robot",),
+        leader,
+        {"long_name": "robot id of the leader (-1: root)", "units": "1"},
+    )
+    data["sensor_offset"] = (
+        ("robot",),
+        offset,
+        {"long_name": "sensor offset d_j ahead of the axle", "units": "m"},
+    )
     failure = traj.failure
-    attrs = {
+    attrs: dict[str, str | float | int] = {
         "scenario_name": built.scenario.name,
         "scenario": scenario_to_toml(built.scenario),
         "phalanx_version": __version__,
@@ -83,30 +108,106 @@ def to_dataset(built: BuiltScenario, traj: Trajectory) -> xr.Dataset:
         "solver": built.settings.method,
         "num_steps": traj.num_steps,
         "num_rejected_steps": traj.num_rejected,
+        "solver_rtol": float(built.scenario.sim.rtol),
+        "Conventions": CONVENTIONS,
+        "title": f"phalanx run of scenario {built.scenario.name!r}",
+        "featureType": "trajectory",
+        "source": f"phalanx {__version__}",
+    }
+    time_attrs = {
+        "units": "s",
+        "long_name": "simulation time",
+        "standard_name": "time",
+        "axis": "T",
     }
     coords = {
-        "time": ("time", traj.ts, {"units": "s"}),
-        "robot": ("robot", np.array(built.robot_ids)),
-        "wheel": ("wheel", list(WHEELS)),
-        "channel": ("channel", list(CHANNELS)),
-        "field": ("field", list(FIELDS)),
+        "time": ("time", traj.ts, time_attrs),
+        "robot": (
+            "robot",
+            np.array(built.robot_ids),
+            {"long_name": "robot id", "units": "1", "cf_role": "trajectory_id"},
+        ),
+        "wheel": ("wheel", list(WHEELS), {"long_name": "wheel (right, left)"}),
+        "channel": (
+            "channel",
+            list(CHANNELS),
+            {"long_name": "control channel (linear: v, angular: omega)"},
+        ),
+        "field": ("field", list(FIELDS), {"long_name": "leader message field"}),
     }
     return xr.Dataset(data, coords=coords, attrs=attrs)
 
 
-def save(ds: xr.Dataset, path: str | os.PathLike) -> Path:
-    """Write NetCDF (via h5netcdf): first to a temporary name, then renamed into place."""
+def _compressed(ds: xr.Dataset, significant_bits: int) -> tuple[xr.Dataset, dict]:
+    """The Dataset as stored: float data variables bit-rounded (CF 8.4 attributes added)
+    unless every bit is kept, and the zlib encoding of every data variable."""
+    out = ds.copy()
+    encoding: dict[str, dict] = {}
+    for name, var in ds.data_vars.items():
+        encoding[str(name)] = {"zlib": True, "complevel": ZLIB_LEVEL, "shuffle": True}
+        if var.ndim >= 2 and var.dims[0] == "time" and var.shape[0] > 0:
+            # a chunk holds one robot's series: neighbouring values are alike and compress
+            # (row-major (time, robot) storage interleaves robots, which compresses 25 % worse)
+            chunk = (min(var.shape[0], CHUNK_SAMPLES),) + (1,) * (var.ndim - 1)
+            encoding[str(name)]["chunksizes"] = chunk
+        # a variable read from a rounded file keeps no more bits than it was stored with
+        nsb = min(significant_bits, int(var.attrs.get("quantization_nsb", MANTISSA_BITS)))
+        if var.dtype.kind == "f" and nsb < MANTISSA_BITS:
+            attrs = {**var.attrs, "quantization": QUANTIZATION, "quantization_nsb": nsb}
+            out[name] = var.copy(data=bitround(var.values, nsb)).assign_attrs(attrs)
+    if any("quantization" in v.attrs for v in out.data_vars.values()):  # now or when read
+        out[QUANTIZATION] = (
+            (),
+            np.int8(0),
+            {
+                "long_name": "how the float variables are rounded (CF 1.11, section 8.4)",
+                "algorithm": "bitround",
+                "implementation": f"phalanx {__version__} (io/_quantize.py)",
+            },
+        )
+    if "time" in out.coords:
+        time = out["time"].assign_attrs(units=TIME_REFERENCE, calendar="proleptic_gregorian")
+        out = out.assign_coords(time=time)
+    for label in LABELS:
+        if label in out.coords:
+            encoding[label] = {"dtype": "S1"}
+    return out, encoding
+
+
+def save(ds: xr.Dataset, path: str | os.PathLike, *, significant_bits: int | None = None) -> Path:
+    """Write NetCDF-4 (via h5netcdf), zlib-compressed: first to a temporary name, then renamed
+    into place.
+
+    `significant_bits`: mantissa bits kept per float (1..52; 52 stores every bit). The default
+    keeps seven bits more than the run's solver tolerance resolves (rtol = 1e-6: 27 bits, a
+    relative rounding error below 4e-9), which makes the file about a third of the lossless
+    size; a Dataset without `solver_rtol` is stored losslessly.
+    """
     path = Path(path)
+    if significant_bits is None:
+        rtol = ds.attrs.get("solver_rtol")
+        significant_bits = bits_for_tolerance(float(rtol)) if rtol else MANTISSA_BITS
+    if not 1 <= significant_bits <= MANTISSA_BITS:
+        raise ResultError(f"significant_bits must be in 1..{MANTISSA_BITS}, got {significant_bits}")
+    stored, encoding = _compressed(ds, significant_bits)
     tmp = path.with_name(path.name + ".partial")
-    ds.to_netcdf(tmp, engine="h5netcdf")
+    stored.to_netcdf(tmp, engine="h5netcdf", encoding=encoding)
     tmp.replace(path)
     return path
 
 
 def load(path: str | os.PathLike) -> xr.Dataset:
     """Read a result written by `save` (fully into memory; the file is closed)."""
-    with xr.open_dataset(path, engine="h5netcdf") as ds:
-        return ds.load()
+    with xr.open_dataset(path, engine="h5netcdf", decode_times=False) as ds:
+        # the CF 8.4 container is file metadata, not a result variable; save writes it again
+        ds = ds.drop_vars(QUANTIZATION, errors="ignore").load()
+    for label in LABELS:  # char arrays read back as objects: the in-memory str dtype
+        if label in ds.coords and ds[label].dtype == object:
+            ds = ds.assign_coords({label: ds[label].copy(data=ds[label].values.astype(str))})
+    if "time" in ds.coords and ds["time"].attrs.get("units") == TIME_REFERENCE:  # in-memory
+        ds["time"].attrs["units"] = "s"
+        ds["time"].attrs.pop("calendar", None)
+    return ds
 
 
 # what every reader of a result needs (docs/results.md); checked by open_result

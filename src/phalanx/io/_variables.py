@@ -3,7 +3,8 @@ it (sim/_closed_loop.py), its dims, units and meaning. `to_dataset` (io/_results
 from this table, and docs/results.md lists the same variables.
 
 A record field with a trailing axis (pose (x, y, theta), a_hat (v, omega), attack (theta, v,
-omega), ...) gives one variable per `column`, or one variable over `wheel` or `channel`.
+omega), ...) gives one variable per `column`, or one variable over `wheel` or `channel` where
+every entry has the same unit.
 Variables of followers only are NaN for the root leader.
 """
 
@@ -17,7 +18,7 @@ class Variable(NamedTuple):
     source: str  # the Record field, dotted into a nested record ("controller.a_hat")
     column: int | None  # a column of the field's trailing axis, or None: the whole field
     dims: tuple[str, ...]  # after `time`
-    units: str | None  # None: mixed (a channel variable holds m/s and rad/s)
+    units: str  # UDUNITS syntax, one unit per variable (CF): m/s and rad/s never share one
     long_name: str
     followers_only: bool = True
 
@@ -54,13 +55,18 @@ VARIABLES: tuple[Variable, ...] = (
     Variable("received_w", "received", 2, R, "rad/s", "leader omega as received, eq. (5)"),
     Variable("tau", "tau", None, W, "N m", "wheel torques (right, left), eq. (23)"),
     Variable("tau_d", "tau_d", None, W, "N m", "disturbance torques, eq. (3)"),
-    Variable("alpha", "controller.alpha", None, C, None, "virtual control (v, omega), eq. (15)"),
-    Variable("alpha_f", "controller.alpha_f", None, C, None, "DSC-filtered virtual control"),
-    Variable("e4", "controller.e4", None, C, None, "velocity error v - alpha_f, eq. (10)"),
-    Variable("rbf_out", "controller.rbf_out", None, C, None,
+    Variable("alpha_v", "controller.alpha", 0, R, "m/s", "virtual control of v, eq. (15)"),
+    Variable("alpha_w", "controller.alpha", 1, R, "rad/s", "virtual control of omega, eq. (15)"),
+    Variable("alpha_f_v", "controller.alpha_f", 0, R, "m/s", "DSC-filtered alpha_v, eq. (11)"),
+    Variable("alpha_f_w", "controller.alpha_f", 1, R, "rad/s", "DSC-filtered alpha_w, eq. (11)"),
+    Variable("e4_v", "controller.e4", 0, R, "m/s", "velocity error v - alpha_f_v, eq. (10)"),
+    Variable("e4_w", "controller.e4", 1, R, "rad/s",
+             "velocity error omega - alpha_f_w, eq. (10)"),
+    # both rows of u = B tau in eq. (23) are torques, so one variable over `channel` keeps a unit
+    Variable("rbf_out", "controller.rbf_out", None, C, "N m",
              "RBFN outputs W_1^T Phi, W_2^T Phi, eq. (23)"),
-    Variable("W_norm", "controller.W_norm", None, C, None,
-             "norms of the RBFN weight vectors W_1, W_2"),
+    Variable("W_norm", "controller.W_norm", None, C, "N m",
+             "norms of the RBFN weight vectors W_1, W_2 (Phi is dimensionless)"),
 )  # fmt: skip
 
 
