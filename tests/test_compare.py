@@ -99,7 +99,43 @@ def test_findings_say_undetermined_when_no_window_resolves_chattering(compared):
     out, _ = compared
     frame = pd.read_csv(out / "metrics.csv", dtype={"robot": str})
     results = {k: load(out / k / "result.nc") for k in ("secure", "dsc-rbfn")}
-    assert "undetermined" not in findings(results, frame, 10.0)
-    frame["hf_tau"] = float("nan")  # what a window shorter than 1 s gives
-    text = findings(results, frame, 29.5)
-    assert "undetermined" in text and "No follower chatters" not in text
+    assert "undetermined" not in findings(results, frame, "10:")
+    frame["hf_tau"] = float("nan")  # what a window shorter than 2 s gives
+    text = findings(results, frame, "29.5:")
+    assert "secure: undetermined, window 0.5 s too short for a spectrum below 1 Hz" in text
+    assert "none (" not in text and "nan" not in text.lower()
+
+
+@pytest.mark.slow
+def test_the_paper_s_findings_and_files_carry_the_window(compared):
+    """The paper's scenario (30 s): its gains recognised, every claim measured over the
+    paper's window, which metrics.csv records."""
+    out, _ = compared
+    report = (out / "report.md").read_text()
+    text = report.split("## Findings")[1].split("##")[0]
+    assert "nan" not in report.lower()
+    assert "Attack-bound estimates of secure with the paper's gains: a_hat_v overshoots" in text
+    assert "over the window t >= 10 s (the paper's window)" in text
+    assert "dsc-rbfn: RMS e1" in text and "x secure's" in text
+    df = pd.read_csv(out / "metrics.csv", dtype={"robot": str})
+    assert list(df.columns[:5]) == ["controller", "robot", "status", "window_start", "window_end"]
+    assert set(df.window_start) == {10.0} and set(df.window_end) == {30.0}
+
+
+def test_compare_keeps_the_scenario_s_gains_for_its_own_kind_only():
+    from phalanx.sweep._compare import controller_table
+
+    scn = load_scenario("paper-sine", ["controller.k1=7.0", "controller.gamma_v=2.0"])
+    own = controller_table(scn, "secure")
+    assert own["kind"] == "secure" and own["k1"] == 7.0 and own["gamma_v"] == 2.0
+    assert controller_table(scn, "kinematic") == {"kind": "kinematic"}
+    assert controller_table(scn, "dsc-rbfn") == {"kind": "dsc-rbfn"}
+
+
+def test_compare_refuses_a_bad_window_before_simulating(tmp_path):
+    import phalanx as px
+
+    scn = load_scenario("paper-sine", ["sim.t_final=5"])
+    with pytest.raises(px.ResultError, match=r"'10:'.*outside the run.*\[0, 5\] s"):
+        px.compare(scn, ["secure"], window="10:", out=tmp_path)
+    assert not (tmp_path / "secure").exists()

@@ -23,6 +23,7 @@ __all__ = [
     "ControllerSignals",
     "FollowerController",
     "Measurement",
+    "MetricWarning",
     "Oracle",
     "PhalanxError",
     "Plant",
@@ -40,6 +41,7 @@ __all__ = [
     "SweepPlan",
     "SweepReport",
     "SweepSummary",
+    "Window",
     "__version__",
     "animate",
     "build",
@@ -99,6 +101,8 @@ _LAZY = {  # public name -> (private module, name there); imported on first use
     "load_scenario": (".scenario._load", "load_scenario"),
     "load_sweep": (".sweep._spec", "load_sweep"),
     "metrics": (".analysis._metrics", "metrics"),
+    "MetricWarning": (".analysis._metrics", "MetricWarning"),
+    "Window": (".analysis._metrics", "Window"),
     "open_result": (".io._results", "open_result"),
     "open_sweep": (".sweep._summary", "open_sweep"),
     "plant_kinds": ("._plugins", "plant_kinds"),
@@ -157,7 +161,7 @@ if TYPE_CHECKING:
     )
     from ._signals import Signal
     from ._simulation import build, simulate, solve_chunk
-    from .analysis._metrics import metrics
+    from .analysis._metrics import MetricWarning, Window, metrics
     from .control._base import ControllerSignals, FollowerController, Measurement, Oracle
     from .io._animate import write_animation as animate
     from .io._results import open_result, save

@@ -22,6 +22,7 @@ PUBLIC = [
     "ControllerSignals",
     "FollowerController",
     "Measurement",
+    "MetricWarning",
     "Oracle",
     "PhalanxError",
     "Plant",
@@ -39,6 +40,7 @@ PUBLIC = [
     "SweepPlan",
     "SweepReport",
     "SweepSummary",
+    "Window",
     "__version__",
     "animate",
     "build",
@@ -150,7 +152,9 @@ CHECKS = """
 import numpy as np
 assert ds.sizes["time"] == 2001 and ds.attrs["status"] == "ok"
 assert list(table.index) == [1, 2, 3, 4] and table.rms_e1.max() < 0.05
-assert all(np.array_equal(ds[v].values, ds2[v].values, equal_nan=True) for v in ds.data_vars)
+# the file keeps 27 significant bits (a relative error of at most 2**-28, docs/results.md)
+assert all(np.allclose(ds[v].values, ds2[v].values, rtol=2.0**-27, atol=0, equal_nan=True)
+           for v in ds.data_vars)
 assert len(ax.lines) == 8  # e1 and e2 of four followers on one Axes
 assert list(cmp.results) == ["secure", "dsc-rbfn", "my-pd"]
 assert set(cmp.frame.controller) == {"secure", "dsc-rbfn", "my-pd"}

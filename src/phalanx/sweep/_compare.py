@@ -1,11 +1,12 @@
 """`phalanx compare`: the same scenario (same seed, same attack and disturbance realisation)
-run once per controller kind, every follower switched to that kind: a one-axis sweep over
-`controller`, each run simulated in this process with its full result kept.
+run once per controller kind, every follower switched to that kind (the scenario's own gains for
+its own kind, the defaults for the others): a one-axis sweep over `controller`, each run
+simulated in this process with its full result kept, all measured over one analysis window.
 
     DIR/<kind>/result.nc, DIR/<kind>/scenario.toml   each run (re-runnable bit for bit)
     DIR/metrics.csv                                  one row per controller x follower, plus
                                                      formation rows robot = "mean", "max"
-    DIR/compare_*.png                                overlays (io/_compare_figures.py)
+    DIR/compare_*.png (or .pdf, .svg)                overlays (io/_compare_figures.py)
     DIR/report.md                                    tables, figure links, measured findings
 
 Nothing here knows a controller's internals: the tables and the report read results only
@@ -18,6 +19,7 @@ import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import pandas as pd
 import xarray as xr
@@ -26,6 +28,7 @@ from .. import _registry
 from .._config import float64
 from .._errors import Problem, ScenarioError, SimulationError
 from .._progress import group_bars
+from ..analysis._metrics import Window, WindowSpec, window_in_span
 from ..analysis._report import findings, metrics_frame, report_markdown
 from ..io._results import save
 from ..scenario._load import load_scenario
@@ -33,13 +36,18 @@ from ..scenario._problems import did_you_mean
 from ..scenario._schema import Scenario
 from ._spec import SweepPlan, plan_grid, run_scenario
 
+if TYPE_CHECKING:
+    from ..io._figures import FigureOptions
+
 DEFAULT_CONTROLLERS = ("secure", "dsc-rbfn", "kinematic", "exact-model", "sliding-mode")
 
 
 @dataclass(frozen=True)
 class Comparison:
     """What `compare` measured: each controller's result, the metrics table (metrics.csv), the
-    findings paragraph and report.md's text, and the files written (none without `out`)."""
+    findings paragraph and report.md's text, the files written (none without `out`), and
+    the analysis window of the tracking and chattering metrics (its description says how it
+    was chosen, for a title)."""
 
     results: dict[str, xr.Dataset]
     frame: pd.DataFrame
@@ -48,11 +56,23 @@ class Comparison:
     figures: list[Path]
     report: Path | None
     csv: Path | None
+    window: Window
+
+
+def controller_table(scenario: Scenario, kind: str) -> dict:
+    """The [controller] table of the run of `kind`: the scenario's own for its own kind (its
+    gains are what the user tuned: a comparison must not swap in the defaults), the kind's
+    defaults for any other."""
+    own = scenario.controller
+    if own.kind == kind:
+        return own.model_dump(mode="json", by_alias=True, exclude_none=True)
+    return {"kind": kind}
 
 
 def controller_plan(scenario: Scenario, kinds: Sequence[str]) -> SweepPlan:
-    """The one-axis sweep of a comparison: `controller` = each kind with its defaults (the
-    scenario-wide table replaced), every robot's own controller table cleared."""
+    """The one-axis sweep of a comparison: `controller` = each kind (controller_table: the
+    scenario's own table for its kind, the defaults for the others), every robot's own
+    controller table cleared."""
     known = _registry.controllers.names()
     unknown = [k for k in kinds if k not in known]
     if not kinds or unknown or len(set(kinds)) != len(kinds):
@@ -68,7 +88,10 @@ def controller_plan(scenario: Scenario, kinds: Sequence[str]) -> SweepPlan:
         )
     clear = [f"robots[{k}].controller={{}}" for k, r in enumerate(scenario.robots) if r.controller]
     return plan_grid(
-        scenario, {"controller": [{"kind": k} for k in kinds]}, set=clear, name=scenario.name
+        scenario,
+        {"controller": [controller_table(scenario, k) for k in kinds]},
+        set=clear,
+        name=scenario.name,
     )
 
 
@@ -78,20 +101,32 @@ def compare(
     controllers: Sequence[str] = DEFAULT_CONTROLLERS,
     *,
     out: str | os.PathLike | None = None,
-    t_start: float = 10.0,
+    t_start: float | None = None,
+    window: WindowSpec = None,
     figures: bool = True,
+    figure_options: FigureOptions | None = None,
     progress: bool | Callable[[str, float], None] = False,
 ) -> Comparison:
     """Run `scenario` once per controller kind (same seed, attacks and disturbances; every
-    follower on that kind with its defaults) and measure them against each other.
+    follower on that kind: with the scenario's own [controller] table for its own kind, the
+    kind's defaults for the others) and measure them against each other.
 
-    Every run is validated before any is simulated. A run that stops early is kept with
-    status "failed" (its samples up to then) and the others go on. With `out`, writes each run
-    (`<kind>/result.nc`, `<kind>/scenario.toml`), metrics.csv, the overlay figures and
-    report.md there. `progress=True` shows one bar per controller on stderr."""
+    Every run is validated before any is simulated, and so is `window`, the analysis window
+    of the tracking and chattering metrics (as for `phalanx.metrics`: None for the paper's
+    t >= 10 s on a run of at least 20 s, else the second half of the run; "10:80", (10, 80);
+    or the older t_start, t >= t_start); a bad window raises ResultError. A run that stops
+    early is kept with status "failed" (its samples up to then) and the others go on. With
+    `out`, writes each run (`<kind>/result.nc`, `<kind>/scenario.toml`), metrics.csv, the
+    overlay figures (`figure_options`: format, dpi, style) and report.md there.
+    `progress=True` shows one bar per controller on stderr. Metrics the data cannot determine
+    emit a MetricWarning each."""
     scn = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     kinds = list(controllers)
     plan = controller_plan(scn, kinds)
+    if t_start is not None and window is not None:
+        raise TypeError("give the analysis window as window= or t_start=, not both")
+    # one window for every run, from the scenario's horizon (a run that fails keeps it)
+    win = window_in_span(0.0, scn.sim.t_final, window if t_start is None else (t_start, None))
     folder = Path(out) if out is not None else None
     if folder is not None:
         folder.mkdir(parents=True, exist_ok=True)
@@ -102,8 +137,8 @@ def compare(
             results[kind] = _run(
                 run_scenario(plan, run), kind, folder, lambda f, k=kind: on_progress(k, f)
             )
-    frame = metrics_frame(results, t_start=t_start)
-    text = findings(results, frame, t_start)
+    frame = metrics_frame(results, window=win)
+    text = findings(results, frame, win)
     figs: list[Path] = []
     csv = report = None
     if folder is not None:
@@ -112,12 +147,12 @@ def compare(
         if figures:
             from ..io._compare_figures import write_compare_figures
 
-            figs = write_compare_figures(results, folder)
-    markdown = report_markdown(scn.name, results, frame, figs, text, t_start)
+            figs = write_compare_figures(results, folder, options=figure_options)
+    markdown = report_markdown(scn.name, results, frame, figs, text, win)
     if folder is not None:
         report = folder / "report.md"
         report.write_text(markdown)
-    return Comparison(results, frame, text, markdown, figs, report, csv)
+    return Comparison(results, frame, text, markdown, figs, report, csv, win)
 
 
 def _run(scn: Scenario, kind: str, folder: Path | None, on_progress) -> xr.Dataset:
