@@ -249,13 +249,14 @@ def test_rbf_outputs_hides_spare_panel() -> None:
 def test_impulse_panels_mark_pulses(impulse_result: xr.Dataset) -> None:
     fig = plots.impulse_attacks(impulse_result)
     _check_common(fig, impulse_result)
-    assert len(fig.axes) == 6
+    assert len(fig.axes) == 8  # six panels, (e) and (f) with a twin axis for rad/s
     pulses = plots._pulse_times(impulse_result)
     # the failed run ends at t = 56 s, before the third pulse
     expected = PULSES if impulse_result.attrs["status"] == "ok" else PULSES[:2]
     np.testing.assert_allclose(pulses, expected, atol=0.2)
-    per_panel = [N_FOLLOWERS] * 4 + [2 * N_FOLLOWERS] * 2
-    assert [len(ax.lines) for ax in fig.axes] == [n + len(expected) for n in per_panel]
+    panels, twins = fig.axes[:6], fig.axes[6:]
+    assert [len(ax.lines) for ax in panels] == [N_FOLLOWERS + len(expected)] * 6
+    assert [len(ax.lines) for ax in twins] == [N_FOLLOWERS] * 2  # the omega channel
     assert "attack pulse onset" in _legend_texts(fig)
 
 
@@ -263,7 +264,7 @@ def test_impulse_panels_without_pulses(result: xr.Dataset) -> None:
     """A sinusoidal attack is never off: no pulse markers."""
     assert plots._pulse_times(result).size == 0
     fig = plots.impulse_attacks(result)
-    assert [len(ax.lines) for ax in fig.axes] == [4, 4, 4, 4, 8, 8]
+    assert [len(ax.lines) for ax in fig.axes] == [4] * 8
 
 
 def test_all_nan_followers_do_not_crash() -> None:

@@ -8,10 +8,17 @@ results) and `ax=`, and returns the matplotlib Figure it drew on:
 - one Axes per panel (a sequence or an array), e.g. from your own `plt.subplots`;
 - a single Axes for a figure of several panels: they are overlaid, told apart by line style.
 
+The look of a new figure is a `FigureOptions` (format, dpi, style "paper" or "screen",
+titles): the figure functions take it as `options=` (default: the "screen" look, the user's
+rcParams and a title), `write_figures` and `write_compare_figures` too (default:
+`FigureOptions()`, PNG in the "paper" style: journal column widths, serif, no title). The paper
+style is scoped to the call (matplotlib.rc_context): global rcParams are never changed.
+
 Nothing here simulates; the functions use matplotlib's object-oriented API and work headless.
 
     fig, ax = plt.subplots()
     px.plots.formation_errors(ds, ax=ax)
+    px.plots.write_figures(ds, "figs", options=px.plots.FigureOptions(format="pdf"))
 """
 
 from .io._compare_figures import (
@@ -23,6 +30,7 @@ from .io._compare_figures import (
     write_compare_figures,
 )
 from .io._figures import (
+    FigureOptions,
     attack_estimates,
     formation_errors,
     impulse_attacks,
@@ -33,6 +41,7 @@ from .io._figures import (
 )
 
 __all__ = [
+    "FigureOptions",
     "attack_estimates",
     "compare_attack_estimates",
     "compare_errors",
