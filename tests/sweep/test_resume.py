@@ -49,7 +49,7 @@ def test_killed_sweep_resumes_with_every_run_once(tmp_path):
     try:
         deadline = time.monotonic() + 150
         while time.monotonic() < deadline and proc.poll() is None:
-            if (out / "chunks").is_dir() and store.completed_chunks(out):
+            if (out / "status" / "zarr.json").is_file() and store.completed_chunks(out, 10):
                 break
             time.sleep(0.02)
         assert proc.poll() is None, proc.stderr.read().decode()
@@ -58,12 +58,12 @@ def test_killed_sweep_resumes_with_every_run_once(tmp_path):
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)  # the process group of the process we started
         proc.wait()
-    before = store.completed_chunks(out)
-    assert 1 <= len(before) <= 10
     plan = load_sweep(sweep_file)
+    before = store.completed_chunks(out, plan.chunks_per_cell)
+    assert 1 <= len(before) <= 10
     report = run_sweep(plan, out, resume=True, workers=0)
     assert report.done_before == len(before) and report.computed == 10 - len(before)
-    assert not (out / ".partial").exists() or not any((out / ".partial").iterdir())
+    assert not list(out.rglob("*.partial"))  # what a killed write left is cleaned
     ds = store.open_runs(out)
     assert list(ds.run.values) == list(range(10))  # every run exactly once
     assert (ds.status.values == "ok").all()

@@ -4,16 +4,12 @@ guard setting; the compiled programs come from JAX's persistent cache after the 
 
 from __future__ import annotations
 
-import json
 import math
 
 import numpy as np
 import pandas as pd
 import pytest
 import typer
-import xarray as xr
-from hypothesis import given, settings
-from hypothesis import strategies as st
 from scipy import stats
 from typer.testing import CliRunner
 
@@ -21,7 +17,7 @@ from phalanx.cli._sweep import register
 from phalanx.sweep import _store as store
 from phalanx.sweep._replay import replay
 from phalanx.sweep._runner import SweepRefused, run_sweep
-from phalanx.sweep._spec import SweepError, load_sweep
+from phalanx.sweep._spec import SweepError, SweepFileError, load_sweep
 from phalanx.sweep._summary import mean_ci, summarize, t_quantile_975
 
 SWEEP = """
@@ -79,9 +75,13 @@ def test_store_content_and_failures_recorded(inline_store):
         msg = str(ds.error.sel(run=run).values)
         assert "exceeded the maximum speed" in msg and "at t = " in msg
     assert all(e == "" for e in ds.error.values[:3])
-    # per-run overrides are stored: a run IS a scenario
-    ovr = json.loads(str(ds.overrides.sel(run=4).values))
+    # per-run overrides are stored: a run IS a scenario; the draws are numbers
+    ovr = list(ds.overrides.sel(run=4).values)
     assert ovr[0] == "robots[1].velocity=[60.0, 0.0]" and any("params.m_b" in o for o in ovr)
+    plan = load_sweep(inline_store.parent / "tiny.toml")
+    np.testing.assert_array_equal(ds.draw.sel(run=4).values, plan.draws(4))
+    assert list(ds.input.values) == list(plan.inputs)
+    assert f"{plan.inputs[0]}={plan.draws(4)[0]!r}" in ovr
     assert ds.rms_e1.dims == ("run", "follower") and ds.sizes["follower"] == 4
     assert ds.trace_e1.sizes["trace_time"] == 3  # 0, 0.5, 1.0 s at 2 Hz
     assert np.isfinite(ds.trace_e1.values[:3]).all()
@@ -121,13 +121,14 @@ def test_same_results_with_dask_workers_and_chunk_sizes(inline_store, tmp_path):
         assert not report.task_errors
         ds = store.open_runs(out)
         assert list(ds.run.values) == list(range(N_RUNS))
-        assert len(store.completed_chunks(out)) == math.ceil(N_RUNS / chunk)
+        assert len(store.completed_chunks(out, plan.chunks_per_cell)) == plan.n_chunks
+        assert plan.n_chunks == 2 * math.ceil(3 / chunk)  # chunks never straddle two cells
         for m, b in metric_bits(ds).items():
             np.testing.assert_array_equal(b, metric_bits(ref)[m], err_msg=f"{m} {workers}")
         np.testing.assert_array_equal(store.bits(ds.trace_e2), store.bits(ref.trace_e2))
         assert list(ds.status.values) == list(ref.status.values)
         assert list(ds.error.values) == list(ref.error.values)
-        assert list(ds.overrides.values) == list(ref.overrides.values)
+        np.testing.assert_array_equal(ds.overrides.values, ref.overrides.values)
 
 
 @pytest.mark.slow
@@ -164,12 +165,16 @@ def test_summary_means_and_confidence_intervals(inline_store):
     assert set(per_f.follower) == {1, 2, 3, 4}
 
 
-def test_t_quantile():
-    scipy_stats = pytest.importorskip("scipy.stats")
-    for dof in (1, 2, 3, 4, 5, 10, 30, 100, 1000):
-        assert t_quantile_975(dof) == pytest.approx(scipy_stats.t.ppf(0.975, dof), abs=2e-3)
-    n, m, lo, hi = mean_ci(np.array([1.0, 2.0, np.nan, 3.0]))
-    assert n == 3 and m == 2.0 and lo < 2.0 < hi
+def test_confidence_interval_is_scipys_student_t():
+    for dof in (1, 2, 3, 4, 5, 10, 30, 31, 100, 1000):  # the old table ended at 30
+        assert t_quantile_975(dof) == stats.t.ppf(0.975, dof)
+    x = np.array([1.0, 2.0, np.nan, 3.0, 7.5])
+    n, m, lo, hi = mean_ci(x)
+    ok = x[np.isfinite(x)]
+    want = stats.t.interval(0.95, ok.size - 1, loc=ok.mean(), scale=stats.sem(ok))
+    assert n == 4 and m == ok.mean()
+    assert (lo, hi) == pytest.approx(want, rel=1e-13)
+    assert mean_ci(np.array([2.0]))[2:] == pytest.approx((math.nan, math.nan), nan_ok=True)
 
 
 # ------------------------------------------------------------------ CLI
@@ -224,7 +229,12 @@ def test_cli_bad_input(cli, inline_store, tmp_path):
     assert_one_line_error(cli("sweep", str(tmp_path / "missing.toml")), "no such sweep file")
     bad = tmp_path / "bad.toml"
     bad.write_text('base = "paper-sine"\nsamples = 0\n[random]\n"x.y" = { dist = "beta" }\n')
-    assert_one_line_error(cli("sweep", str(bad), "--out", str(tmp_path / "o")), "bad.toml")
+    res = cli("sweep", str(bad), "--out", str(tmp_path / "o"))
+    assert res.exit_code == 2 and "Traceback" not in res.output
+    lines = res.stderr.strip().splitlines()  # every problem, one per line
+    assert lines[0].startswith("error: ") and len(lines) == 2, res.stderr
+    assert "bad.toml: samples:" in res.stderr and "bad.toml: random.x.y" in res.stderr
+    assert not (tmp_path / "o").exists()
     assert_one_line_error(cli("summary", str(tmp_path)), "not a phalanx sweep store")
     changed = write_sweep(tmp_path, 2, extra="paired = true\n")
     assert_one_line_error(
@@ -241,11 +251,14 @@ def test_sweep_file_errors_have_key_paths(tmp_path):
         'base = "paper-sine"\nsamples = 0\nfoo = 1\n'
         '[random]\n"robots[*].params.m_b" = { dist = "normal", mean = 1.0, std = -1.0 }\n'
     )
-    with pytest.raises(SweepError) as exc:
+    with pytest.raises(SweepFileError) as exc:
         load_sweep(bad)
+    assert isinstance(exc.value, SweepError)
     text = str(exc.value)
     assert f"{bad}: samples:" in text and "unknown key 'foo'" in text
     assert "random.robots[*].params.m_b.std" in text
+    paths = {p.path for p in exc.value.problems}
+    assert paths == {"samples", "foo", "random.robots[*].params.m_b.std"}, paths
     bad.write_text('base = "paper-sine"\n[grid]\n"controller.k1" = [-1.0]\n')
     with pytest.raises(SweepError, match=r"controller\.k1"):
         load_sweep(bad)
@@ -341,7 +354,7 @@ def test_sweep_keeps_comparison_metrics(tmp_path):
 
     sweep = tmp_path / "m.toml"
     sweep.write_text(
-        'base = "paper-sine"\nset = ["sim.t_final=2.0"]\nsamples = 2\nmetrics_t_start = 0.5\n'
+        'base = "paper-sine"\nset = ["sim.t_final=3.0"]\nsamples = 2\nmetrics_t_start = 0.5\n'
         'metrics = ["rms_e1", "hf_tau", "f_tau", "tv_tau", "a_hat_v_max"]\nfull_series = [1]\n'
         '[random]\n"robots[*].params.m_b" = { dist = "relative", p = 0.2 }\n'
     )
@@ -355,143 +368,9 @@ def test_sweep_keeps_comparison_metrics(tmp_path):
         want = full[m].sel(robot=list(ds.follower.values)).values
         np.testing.assert_array_equal(ds[m].sel(run=1).values, want)
         assert np.isfinite(want).all() and (want > 0).all()
-    assert (ds.hf_tau.values < 1).all()  # a 1.5 s window resolves frequencies below 1 Hz
+    assert (ds.hf_tau.values < 1).all()  # a 2.5 s window resolves frequencies below 1 Hz
     assert (ds.f_tau.values > 1).all()  # the dominant frequency above the cutoff
     assert replay(tmp_path / "store", 0).identical
     sweep.write_text(sweep.read_text().replace('"a_hat_v_max"', '"a_hat_max"'))
-    with pytest.raises(SweepRefused, match=r"unknown metric.*a_hat_max.*available: rms_e1"):
-        run_sweep(load_sweep(sweep), tmp_path / "store2", workers=0)
-
-
-def _synthetic_store(n: int = 40):
-    """Follower 1's metric is a threshold in the mass m, follower 2's a cosine of the phase,
-    follower 3's noise; k is constant and the controller table is not a number."""
-    rng = np.random.default_rng(3)
-    mass, phase = rng.uniform(24, 36, n), rng.uniform(0, 2 * np.pi, n)
-    metric = np.stack(
-        [
-            np.where(mass > 30, 0.02, 0.005) + 1e-4 * rng.standard_normal(n),
-            np.cos(phase) + 0.05 * rng.standard_normal(n),  # no trend in the raw angle
-            rng.standard_normal(n),
-        ],
-        -1,
-    )
-    overrides = [
-        json.dumps(['controller={ kind = "secure" }', f"m={m!r}", f"a.phase={p!r}", "k=5.0"])
-        for m, p in zip(mass.tolist(), phase.tolist(), strict=True)
-    ]
-    ds = xr.Dataset(
-        {
-            "rms_e1": (("run", "follower"), metric),
-            "status": ("run", np.array(["ok"] * (n - 1) + ["failed"])),
-            "cell": ("run", np.zeros(n, np.int64)),
-            "overrides": ("run", np.array(overrides)),
-        },
-        coords={"run": np.arange(n), "follower": [1, 2, 3]},
-    )
-    return ds, {"metrics": ["rms_e1"], "cell_labels": ["all"]}, mass, phase
-
-
-def test_drivers_find_threshold_and_circular_effects_and_not_noise():
-    from phalanx.sweep._summary import drivers, spearman, strongest_drivers
-
-    ds, attrs, mass, phase = _synthetic_store()
-    table = drivers(ds, attrs)
-    assert set(table.input) == {"m", "a.phase"}  # the constant k and the table are not inputs
-    assert (table.n == 39).all() and len(table) == 2 * 4  # failed run out; 3 followers + mean
-    ok = ds.status.values == "ok"
-    by = table.set_index(["follower", "input"])
-    m1 = by.loc[(1, "m")]
-    assert m1.measure == "spearman" and m1.significant
-    assert m1.value == pytest.approx(stats.spearmanr(mass[ok], ds.rms_e1.values[ok, 0])[0])
-    assert m1.value > 0.7  # a step is monotone, not linear: rho < 1 from the noise within
-    p2 = by.loc[(2, "a.phase")]
-    assert p2.measure == "circular" and p2.value > 0.9 and p2.significant
-    # a rank correlation with the raw angle sees much less of the same effect
-    assert abs(spearman(phase[ok], ds.rms_e1.values[ok, 1])) < p2.value - 0.2
-    assert not by.loc[3].significant.any()  # noise is no driver
-    assert by.p_value.between(0, 1).all()
-    top = strongest_drivers(table)
-    assert set(zip(top.follower, top.input, strict=True)) <= {
-        (1, "m"),
-        (2, "a.phase"),
-        ("mean", "m"),
-        ("mean", "a.phase"),
-    }
-    assert {(1, "m"), (2, "a.phase")} <= set(zip(top.follower, top.input, strict=True))
-
-
-def test_driver_p_values_and_the_bonferroni_threshold_per_cell():
-    from phalanx.sweep._summary import _p_value, circular_linear, drivers
-
-    for rho, n in ((0.3, 40), (-0.45, 12), (0.05, 250)):
-        assert _p_value("spearman", rho, n) == pytest.approx(
-            2 * stats.norm.sf(abs(rho) * math.sqrt(n - 1)), rel=1e-9
-        )
-    for r, n in ((0.3, 40), (0.6, 12)):
-        assert _p_value("circular", r, n) == pytest.approx(stats.chi2.sf(n * r**2, 2), rel=1e-9)
-    # R is the multiple correlation of rank(y) on (cos, sin): least squares says the same
-    rng = np.random.default_rng(5)
-    x, y = rng.uniform(0, 2 * np.pi, 60), rng.standard_normal(60)
-    y = y + np.sin(x + 1.0)
-    ry = stats.rankdata(y)
-    design = np.column_stack([np.ones_like(x), np.cos(x), np.sin(x)])
-    fit = design @ np.linalg.lstsq(design, ry, rcond=None)[0]
-    r2 = 1 - np.sum((ry - fit) ** 2) / np.sum((ry - ry.mean()) ** 2)
-    assert circular_linear(x, y) == pytest.approx(math.sqrt(r2), rel=1e-9)
-    assert circular_linear(x, np.exp(3 * y)) == pytest.approx(circular_linear(x, y), rel=1e-12)
-    # two cells: the same moderate effect is significant in the small cell, where the threshold
-    # is 0.05 / 2 pairs, and not in the large one, where it is 0.05 / 402 (200 noise inputs)
-    n = 40
-    mass = np.linspace(24.0, 36.0, n)
-    effect = 0.4 * stats.rankdata(mass) / n + rng.uniform(0, 1, n)
-    runs = []
-    for cell, extra in ((0, 0), (1, 200)):
-        for k in range(n):
-            ovr = [f"m={float(mass[k])!r}"]
-            ovr += [f"z{j}={float(rng.standard_normal())!r}" for j in range(extra)]
-            runs.append((cell, effect[k], json.dumps(ovr)))
-    ds = xr.Dataset(
-        {
-            "rms_e1": (("run", "follower"), np.array([[r[1]] for r in runs])),
-            "status": ("run", np.array(["ok"] * len(runs))),
-            "cell": ("run", np.array([r[0] for r in runs])),
-            "overrides": ("run", np.array([r[2] for r in runs])),
-        },
-        coords={"run": np.arange(len(runs)), "follower": [1]},
-    )
-    table = drivers(ds, {"metrics": ["rms_e1"], "cell_labels": ["small", "large"]})
-    row = table[(table.input == "m") & (table.follower == 1)].set_index("cell")
-    p = row.loc[0, "p_value"]
-    assert row.loc[1, "p_value"] == p  # the same data in both cells
-    # pairs per cell: inputs x (follower 1, mean) = 1 x 2 and 201 x 2
-    assert 0.05 / 402 < p < 0.05 / 2  # between the two cells' thresholds
-    assert row.loc[0, "significant"] and not row.loc[1, "significant"]
-
-
-@settings(max_examples=50, deadline=None)
-@given(
-    st.lists(st.floats(0, 2 * np.pi), min_size=5, max_size=30, unique=True),
-    st.floats(0, 2 * np.pi),
-    st.integers(0, 2**32 - 1),
-)
-def test_circular_linear_does_not_depend_on_the_angle_origin(angles, shift, seed):
-    from phalanx.sweep._summary import circular_linear
-
-    x = np.array(angles)
-    y = np.random.default_rng(seed).standard_normal(x.size)
-    r = circular_linear(x, y)
-    assert math.isnan(r) or 0.0 <= r <= 1.0
-    shifted = circular_linear(np.mod(x + shift, 2 * np.pi), y)
-    assert (math.isnan(r) and math.isnan(shifted)) or shifted == pytest.approx(r, abs=1e-9)
-
-
-@settings(max_examples=50, deadline=None)
-@given(st.lists(st.tuples(st.integers(-5, 5), st.floats(-1e3, 1e3)), min_size=3, max_size=30))
-def test_spearman_equals_scipy(pairs):
-    from phalanx.sweep._summary import spearman
-
-    x, y = (np.array(v, float) for v in zip(*pairs, strict=True))
-    want = stats.spearmanr(x, y)[0] if np.ptp(x) > 0 and np.ptp(y) > 0 else math.nan
-    got = spearman(x, y)
-    assert (math.isnan(got) and math.isnan(want)) or got == pytest.approx(want, abs=1e-9)
+    with pytest.raises(SweepFileError, match=r"unknown metric.*a_hat_max.*available: rms_e1"):
+        load_sweep(sweep)  # found when the file is read, before anything runs

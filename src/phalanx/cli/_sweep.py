@@ -1,20 +1,33 @@
 """CLI commands `sweep`, `summary`, `replay` (thin layers over phalanx.run_sweep,
 summarize_sweep and replay); `register(app, command)` adds them to the typer app.
 
-Bad input gives a one-line error and exit code 2, never a traceback; a sweep with failed runs
-still exits 0 (the failures are data, stored with their messages); chunks that could not be
-computed (a crashed task) give exit code 1 and are computed by `--resume`.
+Bad input gives an error and exit code 2, never a traceback (a sweep file's problems are all
+listed, one per line, by `_common.one_line`); a sweep with failed runs still exits 0 (the
+failures are data, stored with their messages); chunks that could not be computed (a task that
+failed on every retry) give exit code 1 and are computed by `--resume`. Every table cell goes
+through rich's `escape`: a unit such as `[m]` would otherwise be read as a markup tag and
+vanish.
 """
 
 from __future__ import annotations
 
+import json
+import sys
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
+from rich.markup import escape
 from rich.table import Table
 
 from ._common import console, err_console, fail, reports_errors
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+    from ..sweep._runner import SweepEstimate
+    from ..sweep._spec import SweepPlan
+    from ..sweep._summary import SweepSummary
 
 
 def sweep(
@@ -24,6 +37,22 @@ def sweep(
     ),
     resume: Annotated[
         bool, typer.Option("--resume", help="Continue an interrupted sweep in --out.")
+    ] = False,
+    set_: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--set",
+            help="Override a value of the base scenario, key=value as for `phalanx run`, "
+            "after the sweep file's own `set`. Repeatable.",
+        ),
+    ] = None,
+    dry_run: Annotated[
+        bool,
+        typer.Option(
+            "--dry-run",
+            help="Check everything, print the plan (cells, runs, estimated time) and exit; "
+            "nothing is run or written.",
+        ),
     ] = False,
     scheduler: Annotated[
         str | None,
@@ -46,10 +75,16 @@ def sweep(
     store, chunk by chunk; --resume continues after an interruption."""
     import phalanx as px
 
+    from ..sweep._runner import estimate_sweep
+
     if not sweep_file.is_file():
         raise fail(f"{str(sweep_file)!r}: no such sweep file")
-    plan = px.load_sweep(sweep_file)
     try:
+        plan = px.load_sweep(sweep_file, set=set_ or [])
+        if dry_run:
+            est = estimate_sweep(plan, out, resume=resume, scheduler=scheduler, workers=workers)
+            _print_plan(plan, out, est)
+            return
         report = px.run_sweep(
             plan, out, resume=resume, scheduler=scheduler, workers=workers, progress=not quiet
         )
@@ -62,6 +97,7 @@ def sweep(
         f"{out} ({report.computed} now, {report.failed} of them failed; "
         f"{report.seconds:.1f} s)",
         highlight=False,
+        markup=False,
     )
     if report.task_errors:
         for e in report.task_errors:
@@ -72,11 +108,57 @@ def sweep(
         )
 
 
+def _duration(seconds: float) -> str:
+    if seconds < 90:
+        return f"{seconds:.0f} s"
+    if seconds < 5400:
+        return f"{seconds / 60:.1f} min"
+    return f"{seconds / 3600:.1f} h"
+
+
+def _print_plan(plan: SweepPlan, out: Path, est: SweepEstimate) -> None:
+    """The dry run's plan on stdout."""
+    spec = plan.spec
+    lines = [
+        f"{spec.name}: {est.n_cells} grid cell(s) x {est.samples} sample(s) = {est.n_runs} "
+        f"run(s) in {est.n_chunks} chunk(s) of up to {spec.chunk_size}",
+    ]
+    for axis, (key, dim) in enumerate(zip(plan.grid_keys, plan.grid_dims, strict=True)):
+        values = ", ".join(str(v) for v in plan.grid_coordinate(axis).tolist())
+        lines.append(f"  grid axis {key} (store dim {dim}): {values}")
+    if plan.inputs:
+        how = "paired: the same draws in every cell" if spec.paired else "per run"
+        lines.append(f"  random: {len(plan.inputs)} input(s) from {len(spec.random)} key(s), {how}")
+    if plan.extra_set:
+        lines.append(f"  --set on the base scenario: {', '.join(plan.extra_set)}")
+    if est.store_state == "resume":
+        lines.append(
+            f"  store {out}: resume, {est.done_runs} of {est.n_runs} run(s) done, "
+            f"{est.to_compute} to compute"
+        )
+    else:
+        lines.append(f"  store {out}: new")
+    if est.wall_seconds is not None:
+        lines.append(
+            f"  estimated time: {_duration(est.wall_seconds)} on {est.workers} worker(s) "
+            f"({est.core_seconds:.0f} core-seconds)"
+        )
+    else:
+        lines.append(
+            f"  estimated time: {est.core_seconds:.0f} core-seconds, divided by the cluster's "
+            "workers"
+        )
+    lines.append(f"  ({est.model})")
+    lines.append("dry run: nothing was run or written")
+    for line in lines:
+        console.print(line, highlight=False, markup=False)
+
+
 def summary(
     store_path: Annotated[Path, typer.Argument(help="A sweep store written by `phalanx sweep`.")],
     figures: Annotated[
         Path | None,
-        typer.Option("--figures", help="Folder for the histograms (default: STORE/summary)."),
+        typer.Option("--figures", help="Folder for the figures (default: STORE/summary)."),
     ] = None,
     per_follower: Annotated[
         bool, typer.Option("--per-follower", help="One row per follower instead of the mean.")
@@ -84,28 +166,97 @@ def summary(
     csv: Annotated[
         Path | None, typer.Option("--csv", help="Also write the table as CSV to this file.")
     ] = None,
+    as_json: Annotated[
+        bool,
+        typer.Option("--json", help="Print the tables as JSON on stdout (messages go to stderr)."),
+    ] = False,
+    fmt: Annotated[
+        str, typer.Option("--format", help="File type of the figures: png, pdf or svg.")
+    ] = "png",
+    dpi: Annotated[int, typer.Option("--dpi", help="Raster resolution of the figures [dpi].")] = (
+        120
+    ),
+    style: Annotated[
+        str,
+        typer.Option(
+            "--style", help="paper (one column wide, serif, no title) or screen (larger, titled)."
+        ),
+    ] = "paper",
 ) -> None:
     """Means with 95 % confidence intervals (Student t) of every stored metric per grid cell,
-    failure rates, histograms of rms_e1 / rms_e2 per grid cell, and the random inputs that
-    drive the metrics (Spearman rho, circular-linear R for phases; significant ones per cell
-    after Bonferroni printed, every pair in FIGURES/drivers.csv)."""
+    failure rates, histograms of rms_e1 / rms_e2 per grid cell, a metric-versus-parameter plot
+    per numeric grid axis, and the random inputs that drive the metrics (Spearman rho,
+    circular-linear R for phases; significant ones per cell after Bonferroni printed, every
+    pair in FIGURES/drivers.csv)."""
     import phalanx as px
 
+    from ..io._figures import FigureOptions
+
+    options = FigureOptions(format=fmt, dpi=dpi, style=style)  # type: ignore[arg-type]
     s = px.summarize_sweep(
-        store_path, per_follower=per_follower, out=figures or store_path / "summary"
+        store_path,
+        per_follower=per_follower,
+        out=figures or store_path / "summary",
+        figures=options,
     )
+    if csv is not None:
+        s.table.to_csv(csv, index=False)
+    if as_json:
+        sys.stdout.write(json.dumps(summary_json(s), indent=2) + "\n")
+        messages = err_console
+    else:
+        _print_summary(s)
+        messages = console
+    messages.print("wrote: " + ", ".join(str(p) for p in s.written), highlight=False, markup=False)
+
+
+def _records(df: pd.DataFrame) -> list[dict]:
+    """Rows as JSON objects: numbers at full precision, NaN as null."""
+    return [{str(k): _plain(v) for k, v in row.items()} for row in df.to_dict(orient="records")]
+
+
+def _plain(value: object) -> object:
+    value = value.item() if hasattr(value, "item") else value  # numpy scalars
+    return None if isinstance(value, float) and value != value else value
+
+
+def summary_json(s: SweepSummary) -> dict:
+    """What `summary` prints, as one JSON document."""
+    return {
+        "name": s.name,
+        "runs": s.n_runs,
+        "completed": s.n_done,
+        "per_follower": s.per_follower,
+        "table": _records(s.table),
+        "failures": _records(s.failures),
+        "strongest_drivers": _records(s.strongest),
+        "driver_notes": s.notes,
+        "written": [str(p) for p in s.written],
+    }
+
+
+def _table(title: str, columns: list[str], right: tuple[str, ...]) -> Table:
+    table = Table(title=escape(title), title_justify="left")
+    for c in columns:
+        # on a narrow terminal labels and numbers wrap (fold), never lose characters
+        table.add_column(escape(c), justify="right" if c in right else "left", overflow="fold")
+    return table
+
+
+def _row(table: Table, *cells: object) -> None:
+    table.add_row(*(escape(str(c)) for c in cells))
+
+
+def _print_summary(s: SweepSummary) -> None:
     title = (
         f"{s.name}: {s.n_done}/{s.n_runs} runs; mean and 95 % CI "
-        f"(Student t) over ok runs{'' if per_follower else ' of the fleet-mean per run'}"
+        f"(Student t) over ok runs{'' if s.per_follower else ' of the fleet-mean per run'}"
     )
-    table = Table(title=title, title_justify="left")
-    cols = ["grid", "follower", "metric", "n", "failed", "mean", "95 % CI"]
-    for c in cols:
-        # on a narrow terminal labels and numbers wrap (fold), never lose characters
-        table.add_column(c, justify="left" if c in ("grid", "metric") else "right", overflow="fold")
+    numbers = ("follower", "n", "failed", "mean", "95 % CI")
+    table = _table(title, ["grid", "follower", "metric [unit]", *numbers[1:]], numbers)
     for r in s.table.itertuples():
-        table.add_row(
-            r.grid, str(r.follower), r.metric, str(r.n),
+        _row(
+            table, r.grid, r.follower, r.metric + (f" [{r.unit}]" if r.unit != "1" else ""), r.n,
             f"{r.failed}/{r.runs} ({100 * r.failure_rate:.1f} %)",
             f"{r.mean:.5g}", f"[{r.ci95_low:.5g}, {r.ci95_high:.5g}]",
         )  # fmt: skip
@@ -114,34 +265,32 @@ def summary(
         console.print(f"{len(s.failures)} failed run(s), e.g.:", highlight=False)
         for r in s.failures.head(5).itertuples():
             console.print(f"  run {int(r.run)}: {r.error}", highlight=False, markup=False)
-    if csv is not None:
-        s.table.to_csv(csv, index=False)
+    for note in s.notes:
+        console.print(f"drivers: {note}", highlight=False, markup=False)
     if s.drivers.empty:
-        console.print("drivers: no numeric input varies within a grid cell", highlight=False)
-    elif s.strongest.empty:
+        return
+    if s.strongest.empty:
         console.print(
             "drivers: no random input passes the Bonferroni threshold of any grid cell "
             f"(5 % family-wise per cell; {s.n_done} runs)",
             highlight=False,
         )
-    else:
-        table = Table(
-            title="strongest drivers per grid cell: random inputs associated with a metric "
-            "beyond chance (Spearman rho, or circular-linear R for phases; p below the "
-            "Bonferroni threshold of the cell)",
-            title_justify="left",
-        )
-        numbers = ("value", "p", "n")
-        for c in ("grid", "metric", "follower", "input", "measure", *numbers):
-            table.add_column(c, justify="right" if c in numbers else "left", overflow="fold")
-        for r in s.strongest.itertuples():
-            table.add_row(
-                r.grid, r.metric, str(r.follower), r.input, r.measure,
-                f"{r.value:+.2f}" if r.measure == "spearman" else f"{r.value:.2f}",
-                f"{r.p_value:.1e}", str(r.n),
-            )  # fmt: skip
-        console.print(table)
-    console.print("wrote: " + ", ".join(str(p) for p in s.written), highlight=False)
+        return
+    figures = ("value", "p", "n")
+    table = _table(
+        "strongest drivers per grid cell: random inputs associated with a metric beyond chance "
+        "(Spearman rho, or circular-linear R for phases; p below the Bonferroni threshold of "
+        "the cell)",
+        ["grid", "metric", "follower", "input", "measure", *figures],
+        figures,
+    )
+    for r in s.strongest.itertuples():
+        _row(
+            table, r.grid, r.metric, r.follower, r.input, r.measure,
+            f"{r.value:+.2f}" if r.measure == "spearman" else f"{r.value:.2f}",
+            f"{r.p_value:.1e}", r.n,
+        )  # fmt: skip
+    console.print(table)
 
 
 def replay(
@@ -167,6 +316,7 @@ def replay(
         f"run {run_id}: {len(rep.overrides)} override(s) on the base scenario; status "
         f"{rep.dataset.attrs['status']}; wrote {path}, {out / 'scenario.toml'}",
         highlight=False,
+        markup=False,
     )
     if rep.identical:
         console.print(f"run {run_id}: metrics identical to the store, bit for bit", highlight=False)

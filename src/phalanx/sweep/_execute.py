@@ -7,7 +7,6 @@ overrides, what to keep), so a chunk gives the same bits on any worker, in any o
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
@@ -27,7 +26,6 @@ class ChunkJob:
 
     chunk: int
     runs: tuple[int, ...]
-    cells: tuple[int, ...]
     overrides: tuple[tuple[str, ...], ...]
     base_toml: str
     follower_ids: tuple[int, ...]
@@ -35,6 +33,7 @@ class ChunkJob:
     metrics_t_start: float
     trace_vars: tuple[str, ...] = ()
     trace_rate: float = 0.0
+    trace_t_final: float = 0.0  # the store's trace axis: [0, the longest run of the sweep]
     full_series: frozenset[int] = field(default_factory=frozenset)
     full_series_failed: bool = False
     batch_width: int = 1
@@ -44,7 +43,7 @@ class ChunkJob:
 @dataclass
 class ChunkResult:
     chunk: int
-    data: xr.Dataset  # dim run (+ follower, trace_time)
+    data: xr.Dataset  # dim run (+ follower, trace_time): status, error, num_steps, metrics
     full: dict[int, xr.Dataset]  # run -> full result dataset (result.nc layout)
     seconds: float
 
@@ -93,10 +92,10 @@ class _Collected:
             steps=np.zeros(n, np.int64),
         )
 
-    def start_traces(self, t_final: float) -> None:
+    def start_traces(self) -> None:
         job = self.job
         if job.trace_vars:
-            self.trace_t = trace_times(t_final, job.trace_rate)
+            self.trace_t = trace_times(job.trace_t_final, job.trace_rate)
             shape = (len(job.runs), len(self.trace_t), len(job.follower_ids))
             self.traces = {v: np.full(shape, np.nan) for v in job.trace_vars}
 
@@ -128,12 +127,9 @@ class _Collected:
 
     def dataset(self) -> xr.Dataset:
         job = self.job
-        overrides = np.array([json.dumps(list(o)) for o in job.overrides]).astype(str)
         data: dict[str, tuple[tuple[str, ...], np.ndarray]] = {
             "status": (("run",), np.array(self.status, dtype="U8")),
             "error": (("run",), np.array(self.error, dtype=object).astype(str)),
-            "overrides": (("run",), overrides),
-            "cell": (("run",), np.array(job.cells, np.int64)),
             "num_steps": (("run",), self.steps),
         }
         for m in job.metrics:
@@ -183,7 +179,7 @@ def run_chunk(job: ChunkJob) -> ChunkResult:
     t_start = time.perf_counter()
     kept = _Collected.empty(job)
     builts = _build_runs(job, kept)
-    kept.start_traces(max((b.t_final for b in builts.values()), default=0.0))
+    kept.start_traces()
     for part in _batches(builts, job.batch_width):
         b0 = builts[part[0]]
         try:

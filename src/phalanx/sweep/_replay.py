@@ -4,7 +4,6 @@ with the store's batch width, padded), so its metrics equal the stored ones bit 
 
 from __future__ import annotations
 
-import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -49,7 +48,7 @@ def replay(path: str | os.PathLike, run: int) -> Replay:
             f"{runs.sizes['run']} completed)"
         )
     row = runs.sel(run=run)
-    overrides = json.loads(str(row.overrides.values))
+    overrides = [str(o) for o in row.overrides.values]
     scn = scenario_from(attrs["base_scenario"], overrides, f"run {run}")
     b = build(scn)
     traj = simulate_batch(

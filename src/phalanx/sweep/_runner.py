@@ -2,7 +2,10 @@
 
 A LocalCluster (one single-threaded worker process per core) unless an existing scheduler's
 address is given; `workers=0` runs the chunks in this process, without dask (debugging). The
-client is the only writer of the store, so workers need no shared file system.
+client is the only writer of the store, so workers need no shared file system, and it holds
+the store's lock for the whole sweep, so two processes never write one store. A task that
+raises (or whose worker dies) is retried by dask (`TASK_RETRIES`) before its chunk is reported
+missing; `--resume` computes it later.
 """
 
 from __future__ import annotations
@@ -20,8 +23,21 @@ from .._config import XLA_SINGLE_THREAD, float64, set_process_defaults
 from .._errors import SweepError
 from .._progress import sweep_bar
 from . import _store as store
-from ._execute import ChunkJob, ChunkResult, run_chunk
-from ._spec import SweepPlan
+from ._execute import ChunkJob, ChunkResult, run_chunk, trace_times
+from ._spec import SweepPlan, outputs_of
+
+TASK_RETRIES = 2  # dask retries of a chunk whose task raised, before it is reported missing
+
+# The dry run's cost model: seconds of one core per simulated second and follower. A secure
+# run of paper-sine (4 followers, 80 s) costs ~2.8 s of one core in a 2-worker sweep (docs/
+# sweeps.md, Measurements); the cost of a step grows linearly with the followers.
+CORE_SECONDS_PER_FOLLOWER_SECOND = 2.8 / (80.0 * 4)
+COST_MODEL = (
+    "cost model: 8.75 ms of one core per simulated second and follower, the secure "
+    "controller on paper-sine measured in a 2-worker sweep (docs/sweeps.md); the other "
+    "controllers ran faster, compilation (~5 s per worker and structure, less from the cache) "
+    "is not included"
+)
 
 
 class SweepRefused(SweepError):
@@ -38,37 +54,21 @@ class SweepReport:
     seconds: float
 
 
-def _metric_names(plan: SweepPlan) -> tuple[tuple[int, ...], tuple[str, ...]]:
-    """Follower ids and the metrics to keep (checked against metrics.RUN_METRICS); the trace
-    variables are checked against a 2-sample dummy result of the base."""
-    import jax
-    import jax.numpy as jnp
+@dataclass(frozen=True)
+class SweepEstimate:
+    """What `run_sweep` would do (`phalanx sweep --dry-run`); nothing is written."""
 
-    from ..analysis._metrics import FORMATION_COLUMNS, RUN_METRICS
-    from ..io._results import to_dataset
-    from ..scenario._build import build
-    from ..sim._simulate import Trajectory
-
-    built = build(plan.base_scenario)
-    shapes = jax.eval_shape(built.loop.record, jnp.asarray(0.0), built.y0)
-    record = jax.tree.map(lambda s: np.zeros((2, *s.shape), s.dtype), shapes)
-    traj = Trajectory(np.array([0.0, built.t_final]), record, None, 0, 0)
-    wanted = tuple(plan.spec.metrics) if plan.spec.metrics is not None else FORMATION_COLUMNS
-    unknown = [m for m in wanted if m not in RUN_METRICS]
-    if unknown:
-        raise SweepRefused(
-            f"{plan.source}: metrics: unknown metric(s) {', '.join(unknown)}; "
-            f"available: {', '.join(RUN_METRICS)}"
-        )
-    ds_vars = set(to_dataset(built, traj).data_vars)
-    if plan.spec.traces is not None:
-        bad = [v for v in plan.spec.traces.vars if v not in ds_vars]
-        if bad:
-            raise SweepRefused(
-                f"{plan.source}: traces.vars: unknown variable(s) {', '.join(bad)} "
-                "(see docs/results.md)"
-            )
-    return built.follower_ids, wanted
+    n_cells: int
+    samples: int
+    n_runs: int
+    n_chunks: int
+    done_runs: int  # already in the store (resume)
+    to_compute: int
+    workers: int | None  # None: an existing cluster of unknown size
+    core_seconds: float  # of the runs to compute, by COST_MODEL
+    wall_seconds: float | None  # core_seconds / workers
+    store_state: str  # "new", "resume", ...
+    model: str = COST_MODEL
 
 
 def store_attrs(plan: SweepPlan, follower_ids, metrics) -> dict:
@@ -81,6 +81,7 @@ def store_attrs(plan: SweepPlan, follower_ids, metrics) -> dict:
         "description": spec.description,
         "sweep_file": plan.text,
         "sweep_source": plan.source,
+        "set_overrides": list(plan.extra_set),
         "fingerprint": plan.fingerprint(),
         "base_scenario": plan.base_toml,
         "seed": spec.seed,
@@ -90,6 +91,7 @@ def store_attrs(plan: SweepPlan, follower_ids, metrics) -> dict:
         "chunk_size": spec.chunk_size,
         "batch_width": spec.batch_width,
         "grid_keys": list(plan.grid_keys),
+        "grid_dims": list(plan.grid_dims),
         "cell_labels": [plan.cell_label(c) for c in range(len(plan.cells))],
         "metrics": list(metrics),
         "metrics_t_start": spec.metrics_t_start,
@@ -101,13 +103,29 @@ def store_attrs(plan: SweepPlan, follower_ids, metrics) -> dict:
     }
 
 
+def layout_of(plan: SweepPlan, follower_ids, metrics) -> store.Layout:
+    tr = plan.spec.traces
+    return store.Layout(
+        grid_dims=plan.grid_dims,
+        grid_keys=plan.grid_keys,
+        grid_coords=tuple(plan.grid_coordinate(i) for i in range(len(plan.grid_keys))),
+        samples=plan.spec.samples,
+        chunk_size=plan.spec.chunk_size,
+        follower_ids=tuple(int(f) for f in follower_ids),
+        metrics=tuple(metrics),
+        inputs=plan.inputs,
+        trace_vars=tuple(tr.vars) if tr else (),
+        trace_time=trace_times(max(plan.cell_t_finals()), tr.rate) if tr else None,
+    )
+
+
 def _check_resume(out: Path, plan: SweepPlan, attrs_new: dict) -> dict:
     old = store.read_attrs(out)
     problems = []
     if old.get("fingerprint") != attrs_new["fingerprint"]:
         problems.append(
-            "the sweep file or its resolved base scenario differs from the one the store was "
-            "started with"
+            "the sweep file or its resolved base scenario (with any --set) differs from the "
+            "one the store was started with"
         )
     for key in ("phalanx_version", "git_commit"):
         if old.get(key) != attrs_new[key]:
@@ -138,6 +156,7 @@ def jobs_for(plan: SweepPlan, chunks, follower_ids, metrics) -> list[ChunkJob]:
     spec = plan.spec
     tr = spec.traces
     plugins = _plugins()
+    t_final = max(plan.cell_t_finals()) if tr else 0.0
     out = []
     for c in chunks:
         runs = tuple(plan.chunk_runs(c))
@@ -145,7 +164,6 @@ def jobs_for(plan: SweepPlan, chunks, follower_ids, metrics) -> list[ChunkJob]:
             ChunkJob(
                 chunk=c,
                 runs=runs,
-                cells=tuple(plan.cell_of(r) for r in runs),
                 overrides=tuple(tuple(plan.overrides(r)) for r in runs),
                 base_toml=plan.base_toml,
                 follower_ids=tuple(follower_ids),
@@ -153,6 +171,7 @@ def jobs_for(plan: SweepPlan, chunks, follower_ids, metrics) -> list[ChunkJob]:
                 metrics_t_start=spec.metrics_t_start,
                 trace_vars=tuple(tr.vars) if tr else (),
                 trace_rate=tr.rate if tr else 0.0,
+                trace_t_final=t_final,
                 full_series=frozenset(spec.full_series),
                 full_series_failed=spec.full_series_failed,
                 batch_width=spec.batch_width,
@@ -176,54 +195,107 @@ def run_sweep(
     LocalCluster (one single-threaded worker process per core, or `workers`), on an existing
     cluster (`scheduler`, its address) or in this process (`workers=0`). Every chunk is written
     to the Zarr store as it completes; `resume` continues an interrupted sweep (refused if the
-    sweep file, its base scenario or phalanx changed). `progress=True` shows a bar on stderr; a
-    function is called with each chunk's result instead."""
+    sweep file, its base scenario or phalanx changed). The store is locked for the whole call:
+    a second process gets a StoreError naming the holder. `progress=True` shows a bar on
+    stderr; a function is called with each chunk's result instead."""
     t0 = time.perf_counter()
     out = Path(out)
-    follower_ids, metrics = _metric_names(plan)
+    follower_ids, metrics = outputs_of(plan)
     attrs = store_attrs(plan, follower_ids, metrics)
-    _open_store(out, plan, attrs, resume)
-    done = store.completed_chunks(out)
-    pending = [c for c in range(plan.n_chunks) if c not in done]
-    done_runs = sum(len(plan.chunk_runs(c)) for c in done)
-    jobs = jobs_for(plan, pending, follower_ids, metrics)
-    computed = failed = 0
-    errors: list[str] = []
-    with sweep_bar(plan.spec.name, progress) as (on_start, on_chunk):
-        on_start(plan.n_runs, done_runs)
+    _refuse_foreign(out)  # before the lock file goes in
+    with store.locked(out):
+        _open_store(out, plan, attrs, layout_of(plan, follower_ids, metrics), resume)
+        done = store.completed_chunks(out, plan.chunks_per_cell)
+        pending = [c for c in range(plan.n_chunks) if c not in done]
+        done_runs = sum(len(plan.chunk_runs(c)) for c in done)
+        jobs = jobs_for(plan, pending, follower_ids, metrics)
+        computed = failed = 0
+        errors: list[str] = []
+        with sweep_bar(plan.spec.name, progress) as (on_start, on_chunk):
+            on_start(plan.n_runs, done_runs)
 
-        def accept(res: ChunkResult) -> None:
-            nonlocal computed, failed
-            store.write_chunk(out, res.chunk, res.data, res.full)
-            computed += res.data.sizes["run"]
-            failed += int(np.sum(res.data.status.values != "ok"))
-            on_chunk(res)
+            def accept(res: ChunkResult) -> None:
+                nonlocal computed, failed
+                store.write_chunk(out, res.data, res.full)
+                computed += res.data.sizes["run"]
+                failed += int(np.sum(res.data.status.values != "ok"))
+                on_chunk(res)
 
-        if workers == 0 and scheduler is None:
-            set_process_defaults()
-            for job in jobs:
-                accept(run_chunk(job))
-        elif jobs:
-            _run_dask(jobs, accept, errors, scheduler, workers)
+            if workers == 0 and scheduler is None:
+                set_process_defaults()
+                for job in jobs:
+                    accept(run_chunk(job))
+            elif jobs:
+                _run_dask(jobs, accept, errors, scheduler, workers)
     return SweepReport(plan.n_runs, done_runs, computed, failed, errors, time.perf_counter() - t0)
 
 
-def _open_store(out: Path, plan: SweepPlan, attrs: dict, resume: bool) -> None:
+def estimate_sweep(
+    plan: SweepPlan,
+    out: str | os.PathLike,
+    *,
+    resume: bool = False,
+    scheduler: str | None = None,
+    workers: int | None = None,
+) -> SweepEstimate:
+    """What `run_sweep` with these arguments would do, checked as it checks (the kept metrics
+    and traces, the store it would create or resume) but without writing anything: the cells,
+    runs and chunks, how many are left, and the time COST_MODEL gives."""
+    out = Path(out)
+    follower_ids, metrics = outputs_of(plan)
+    done: set[int] = set()
+    state = "new"
+    if store.is_store(out):
+        store.read_attrs(out)  # a store of another format says so first
+        if not resume:
+            raise _store_exists(out)
+        _check_resume(out, plan, store_attrs(plan, follower_ids, metrics))
+        done, state = store.completed_chunks(out, plan.chunks_per_cell), "resume"
+    else:
+        _refuse_foreign(out)
+    t_finals = plan.cell_t_finals()
+    per_run = [CORE_SECONDS_PER_FOLLOWER_SECOND * t * len(follower_ids) for t in t_finals]
+    todo = [r for c in range(plan.n_chunks) if c not in done for r in plan.chunk_runs(c)]
+    core = sum(per_run[plan.cell_of(r)] for r in todo)
+    n_workers = None if scheduler is not None else (workers if workers is not None else _cores())
+    n_workers = 1 if n_workers == 0 else n_workers  # 0: in this process
+    return SweepEstimate(
+        n_cells=len(plan.cells), samples=plan.spec.samples, n_runs=plan.n_runs,
+        n_chunks=plan.n_chunks, done_runs=plan.n_runs - len(todo), to_compute=len(todo),
+        workers=n_workers, core_seconds=core,
+        wall_seconds=core / n_workers if n_workers else None, store_state=state,
+    )  # fmt: skip
+
+
+def _cores() -> int:
+    return os.cpu_count() or 1
+
+
+def _store_exists(out: Path) -> SweepRefused:
+    return SweepRefused(
+        f"{str(out)!r} already holds a sweep store; add --resume to continue it, or choose "
+        "another --out"
+    )
+
+
+def _refuse_foreign(out: Path) -> None:
+    if not store.is_store(out) and store.foreign_entries(out):
+        raise SweepRefused(f"{str(out)!r} exists and is not a sweep store; choose another --out")
+
+
+def _open_store(out: Path, plan: SweepPlan, attrs: dict, layout: store.Layout, resume: bool):
     """Create the store, or check that an existing one is this sweep's and may be resumed."""
     if store.is_store(out):
+        store.read_attrs(out)  # a store of another format says so first
         if not resume:
-            raise SweepRefused(
-                f"{str(out)!r} already holds a sweep store; add --resume to continue it, or "
-                "choose another --out"
-            )
+            raise _store_exists(out)
         _check_resume(out, plan, attrs)
         store.clean_partial(out)
-    else:
-        if out.exists() and any(out.iterdir()):
-            raise SweepRefused(
-                f"{str(out)!r} exists and is not a sweep store; choose another --out"
-            )
-        store.create(out, attrs)
+        return
+    _refuse_foreign(out)
+    draws = np.array([plan.draws(r) for r in range(plan.n_runs)], np.float64)
+    overrides = [plan.overrides(r) for r in range(plan.n_runs)]
+    store.create(out, layout, attrs, draws.reshape(plan.n_runs, -1), overrides)
 
 
 def _run_dask(jobs, accept, errors, scheduler, workers) -> None:
@@ -236,24 +308,32 @@ def _run_dask(jobs, accept, errors, scheduler, workers) -> None:
     if scheduler is None:
         # Workers are spawned with this environment: one XLA thread each.
         os.environ["XLA_FLAGS"] = XLA_SINGLE_THREAD
-        n = workers or os.cpu_count() or 1
+        n = workers or _cores()
         cluster = LocalCluster(
             n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
-            silence_logs=logging.ERROR,
+            silence_logs=logging.CRITICAL,  # a retried task is no error; ours are reported
         )  # fmt: skip
         client = Client(cluster)
     else:
         client = Client(scheduler, timeout="20s")
     try:
-        futures = [
-            client.submit(run_chunk, job, key=f"phalanx-chunk-{job.chunk}-{id(job)}", pure=False)
+        # run_chunk is looked up here, at call time: the seam the retry test replaces
+        futures = {
+            client.submit(
+                run_chunk, job, key=f"phalanx-chunk-{job.chunk}-{id(job)}", pure=False,
+                retries=TASK_RETRIES,
+            ): job
             for job in jobs
-        ]
+        }  # fmt: skip
         for fut in as_completed(futures):
+            job = futures[fut]
             try:
                 res = fut.result()
-            except Exception as exc:  # a task that crashed: its chunk stays missing (resume)
-                errors.append(f"{fut.key}: {type(exc).__name__}: {exc}")
+            except Exception as exc:  # failed on every try: its chunk stays missing (resume)
+                errors.append(
+                    f"chunk {job.chunk} (runs {job.runs[0]}..{job.runs[-1]}): "
+                    f"{type(exc).__name__}: {exc} (after {TASK_RETRIES} retries)"
+                )
                 continue
             accept(res)
             fut.release()

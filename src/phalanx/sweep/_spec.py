@@ -4,6 +4,9 @@ A run IS a scenario: the resolved base scenario plus a list of `--set` overrides
 fixed `set`, the run's grid values, its random draws). The draws of run i depend only on
 (seed, i) — numpy Generator(PCG64(SeedSequence([seed, i]))) — or, with `paired = true`, on
 (seed, sample index), so that every grid cell sees the same draws (common random numbers).
+
+Every problem of a sweep file is collected and raised at once as a SweepFileError (one
+`file: key.path: problem` line each), as scenario files report theirs.
 """
 
 from __future__ import annotations
@@ -36,6 +39,23 @@ from ..scenario._load import (
 )
 from ..scenario._schema import Scenario
 from ..scenario._types import Angle, Finite, Positive, Strict
+
+
+class SweepFileError(SweepError):
+    """A sweep file that cannot be used (the file, its base scenario or a `--set` override):
+    `problems` lists every issue found, `source` names the sweep file. The sweep counterpart
+    of ScenarioError, with the same `render()`."""
+
+    def __init__(self, source: str, problems: list[Problem]):
+        self.source = source
+        self.problems = problems
+        super().__init__(self.render())
+
+    def render(self) -> str:
+        return "\n".join(
+            f"{self.source}: {p.path}: {p.message}" if p.path else f"{self.source}: {p.message}"
+            for p in self.problems
+        )
 
 
 # ----------------------------------------------------------------- distributions
@@ -114,23 +134,46 @@ class SweepPlan:
     spec: SweepSpec
     text: str  # the sweep file
     source: str
-    base_toml: str  # the resolved base scenario (after `set`)
+    base_toml: str  # the resolved base scenario (after `set` and any `--set`)
     base_scenario: Scenario
     grid_keys: tuple[str, ...]
     cells: tuple[tuple, ...]  # grid values of each cell (full factorial, last key fastest)
     random_keys: tuple[RandomKey, ...]
+    grid_dims: tuple[str, ...] = ()  # the store's dimension name of each grid axis
+    extra_set: tuple[str, ...] = ()  # `--set` overrides given on top of the file's `set`
 
     @property
     def n_runs(self) -> int:
         return len(self.cells) * self.spec.samples
 
     @property
+    def grid_shape(self) -> tuple[int, ...]:
+        return tuple(len(self.spec.grid[k]) for k in self.grid_keys)
+
+    @property
+    def inputs(self) -> tuple[str, ...]:
+        """The expanded random keys, in draw order (the store's `input` coordinate)."""
+        return tuple(rk.key for rk in self.random_keys)
+
+    # A chunk is a block of one cell's samples, so that it is one rectangular region of the
+    # store (grid index, sample slice) and one Zarr chunk of every per-run array.
+    @property
+    def chunks_per_cell(self) -> int:
+        return math.ceil(self.spec.samples / self.spec.chunk_size)
+
+    @property
     def n_chunks(self) -> int:
-        return math.ceil(self.n_runs / self.spec.chunk_size)
+        return len(self.cells) * self.chunks_per_cell
 
     def chunk_runs(self, chunk: int) -> range:
-        cs = self.spec.chunk_size
-        return range(chunk * cs, min((chunk + 1) * cs, self.n_runs))
+        samples, cs = self.spec.samples, self.spec.chunk_size
+        cell, block = divmod(chunk, self.chunks_per_cell)
+        first = cell * samples
+        return range(first + block * cs, first + min((block + 1) * cs, samples))
+
+    def chunk_of(self, run: int) -> int:
+        cell, sample = divmod(run, self.spec.samples)
+        return cell * self.chunks_per_cell + sample // self.spec.chunk_size
 
     def cell_of(self, run: int) -> int:
         return run // self.spec.samples
@@ -143,23 +186,105 @@ class SweepPlan:
             f"{k}={_label_value(v)}" for k, v in zip(self.grid_keys, self.cells[cell], strict=True)
         )
 
+    def grid_coordinate(self, axis: int) -> np.ndarray:
+        """The values of grid axis `axis` as a coordinate: numbers (or booleans) as they are,
+        anything else as its label (a table naming a kind: that kind)."""
+        return grid_coordinate(self.spec.grid[self.grid_keys[axis]])
+
+    def draws(self, run: int) -> list[float]:
+        """The random draws of run `run`, in the order of `inputs`."""
+        self._check_run(run)
+        stream = run % self.spec.samples if self.spec.paired else run
+        rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence([self.spec.seed, stream])))
+        return [rk.dist.draw(rng, rk.base) for rk in self.random_keys]
+
     def overrides(self, run: int) -> list[str]:
         """The `--set` overrides (on the resolved base) that make run `run`."""
-        if not 0 <= run < self.n_runs:
-            raise IndexError(f"run {run} is not in this sweep (0..{self.n_runs - 1})")
-        cell, sample = divmod(run, self.spec.samples)
+        self._check_run(run)
+        cell = self.cell_of(run)
         out = [
             f"{k}={_toml_value(v)}" for k, v in zip(self.grid_keys, self.cells[cell], strict=True)
         ]
-        stream = sample if self.spec.paired else run
-        rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence([self.spec.seed, stream])))
-        for rk in self.random_keys:
-            out.append(f"{rk.key}={rk.dist.draw(rng, rk.base)!r}")
+        out += [f"{rk.key}={x!r}" for rk, x in zip(self.random_keys, self.draws(run), strict=True)]
+        return out
+
+    def cell_t_finals(self) -> list[float]:
+        """sim.t_final of each cell (the base's, or what a grid axis sets)."""
+        sim = tomllib.loads(self.base_toml)["sim"]
+        out = []
+        for cell in self.cells:
+            pairs = [
+                (k, v)
+                for k, v in zip(self.grid_keys, cell, strict=True)
+                if k == "sim" or k.startswith("sim.")
+            ]
+            data = apply_overrides({"sim": copy.deepcopy(sim)}, pairs)
+            out.append(float(data["sim"]["t_final"]))
         return out
 
     def fingerprint(self) -> str:
         """Hash of the sweep file and the resolved base scenario (a resume must match it)."""
         return hashlib.sha256((self.text + "\0" + self.base_toml).encode()).hexdigest()
+
+    def _check_run(self, run: int) -> None:
+        if not 0 <= run < self.n_runs:
+            raise IndexError(f"run {run} is not in this sweep (0..{self.n_runs - 1})")
+
+
+def grid_coordinate(values: Sequence) -> np.ndarray:
+    """Grid values as one coordinate array: bool, int64 or float64 where every value is one,
+    else the labels as strings."""
+    if all(isinstance(v, bool) for v in values):
+        return np.array(values, dtype=bool)
+    if all(isinstance(v, int) and not isinstance(v, bool) for v in values):
+        return np.array(values, dtype=np.int64)
+    if all(isinstance(v, int | float) and not isinstance(v, bool) for v in values):
+        return np.array(values, dtype=np.float64)
+    return np.array([v if isinstance(v, str) else _label_value(v) for v in values], dtype=object)
+
+
+# Names of the store's own variables and dimensions, which a grid axis may not take.
+STORE_NAMES = frozenset(
+    {"run", "sample", "cell", "follower", "trace_time", "input", "override", "status",
+     "error", "overrides", "num_steps", "draw"}
+)  # fmt: skip
+
+
+def grid_dim_names(keys: Sequence[str], reserved: frozenset[str] = STORE_NAMES) -> tuple[str, ...]:
+    """A short dimension name per grid key: its last part (`controller.k1` -> `k1`), lengthened
+    from the end while two keys would share it (`robots[1].params.d1` -> `robots1_params_d1`)
+    or it is one of the store's own names."""
+    tokens = [_tokens(k) for k in keys]
+    depth = [1] * len(keys)
+    while True:
+        names = ["_".join(t[-d:]) for t, d in zip(tokens, depth, strict=True)]
+        clash = [i for i, n in enumerate(names) if names.count(n) > 1 or _taken(n, reserved)]
+        grow = [i for i in clash if depth[i] < len(tokens[i])]
+        if not grow:
+            break
+        for i in grow:
+            depth[i] += 1
+    return tuple(
+        f"grid{i}_{n}" if names.count(n) > 1 or _taken(n, reserved) else n
+        for i, n in enumerate(names)
+    )
+
+
+def _tokens(key: str) -> list[str]:
+    """`robots[4].params.d1` -> ["robots4", "params", "d1"] (indices joined to their list)."""
+    out: list[str] = []
+    for part in _split_path(key):
+        if isinstance(part, int) and out:
+            out[-1] += str(part) if out[-1][-1].isalpha() else f"_{part}"
+        else:
+            out.append(str(part))
+    return out
+
+
+def _taken(name: str, reserved: frozenset[str]) -> bool:
+    from ..analysis._metrics import RUN_METRICS
+
+    return name in reserved or name in RUN_METRICS or name.startswith("trace_")
 
 
 def _label_value(v) -> str:
@@ -259,31 +384,75 @@ def _overlaps(grid_key: str, grid_values: list, random_key: str) -> bool:
     return False
 
 
-def load_sweep(path: str | os.PathLike) -> SweepPlan:
-    """Read, validate and expand a sweep file (docs/sweeps.md); raises SweepError listing every
-    problem."""
+# ----------------------------------------------------------------- reading and checking
+# A sweep file names its base scenario; a scenario file has robots, a leader and a formation.
+SWEEP_KEYS = frozenset(
+    {"base", "grid", "random", "samples", "paired", "chunk_size", "batch_width", "traces",
+     "full_series", "full_series_failed", "metrics", "metrics_t_start"}
+)  # fmt: skip
+SCENARIO_KEYS = frozenset({"robots", "leader", "formation"})
+
+
+def is_sweep_text(text: str) -> bool:
+    """Whether TOML `text` is a sweep file: it has a sweep's own keys (base, grid, random, ...)
+    and none of a scenario's required tables. Invalid TOML is not a sweep file."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError:
+        return False
+    return bool(SWEEP_KEYS & data.keys()) and not SCENARIO_KEYS & data.keys()
+
+
+def is_sweep_file(name: str | os.PathLike) -> bool:
+    """Whether `name` is a readable file holding a sweep (a bundled scenario name is not)."""
+    path = Path(name)
+    try:
+        return path.is_file() and is_sweep_text(path.read_text())
+    except (OSError, UnicodeDecodeError):
+        return False
+
+
+def load_sweep(path: str | os.PathLike, set: Sequence[str] | None = None) -> SweepPlan:
+    """Read, validate and expand a sweep file (docs/sweeps.md); `set` overrides its base
+    scenario after the file's own `set` (`--set` syntax). Raises SweepFileError (a SweepError)
+    listing every problem."""
     path = Path(path)
     try:
         text = path.read_text()
     except (OSError, UnicodeDecodeError) as exc:
-        raise SweepError(f"{path}: cannot read sweep file: {exc}") from None
-    return plan_from_text(text, str(path), path.parent)
+        raise SweepFileError(str(path), [Problem("", f"cannot read sweep file: {exc}")]) from None
+    return plan_from_text(text, str(path), path.parent, set=set)
 
 
-def plan_from_text(text: str, source: str, folder: Path) -> SweepPlan:
+def validate_sweep_file(path: str | os.PathLike, set: Sequence[str] | None = None) -> SweepPlan:
+    """Everything `phalanx sweep` checks before it runs, without running or writing anything:
+    the file, its base scenario with `set`, every grid value, each cell's first run, and what
+    it keeps (metrics, trace variables). Raises SweepFileError listing every problem."""
+    plan = load_sweep(path, set=set)
+    outputs_of(plan)
+    return plan
+
+
+def plan_from_text(
+    text: str, source: str, folder: Path, set: Sequence[str] | None = None
+) -> SweepPlan:
     """The plan of a sweep file's text; `folder` is where a relative `base` path starts."""
-    spec = _validated_spec(_toml(text, source), source)
-    base_ref = spec.base
-    if not Path(base_ref).is_absolute() and (folder / base_ref).is_file():
-        base_ref = str(folder / base_ref)
+    data = _toml(text, source)
+    extra = tuple(set or ())
     try:
-        base_source, base_text = resolve_source(base_ref)
-        base_data = tomllib.loads(base_text)
-    except ScenarioError as exc:
-        raise SweepError(f"{source}: base: " + exc.render().replace("\n", "\n  ")) from None
-    except tomllib.TOMLDecodeError as exc:
-        raise SweepError(f"{source}: base: {base_ref} is not valid TOML: {exc}") from None
-    return plan_sweep(spec, base_data, base_source, source, text)
+        spec = SweepSpec.model_validate(data)
+    except pydantic.ValidationError as exc:
+        problems = _spec_problems(exc)
+        base = data.get("base")
+        fixed = data.get("set", [])
+        if (
+            isinstance(base, str)
+            and isinstance(fixed, list)
+            and all(isinstance(s, str) for s in fixed)
+        ):
+            problems += _base_of(base, folder, fixed, extra)[1]  # its problems, listed too
+        raise SweepFileError(source, problems) from None
+    return plan_sweep(spec, None, "", source, text, folder=folder, extra_set=extra)
 
 
 def plan_grid(
@@ -301,26 +470,42 @@ def plan_grid(
 
 
 def plan_sweep(
-    spec: SweepSpec, base_data: dict, base_source: str, source: str, text: str
+    spec: SweepSpec,
+    base_data: dict | None,
+    base_source: str,
+    source: str,
+    text: str,
+    *,
+    folder: Path = Path("."),
+    extra_set: Sequence[str] = (),
 ) -> SweepPlan:
     """Expand `spec` on the base scenario's file data (unresolved: `set` applies before any
-    draw); every grid value and the first run of each cell are validated here."""
-    base_scn = _base_scenario(spec, base_data, base_source, source)
+    draw; None: read `spec.base`, relative to `folder`); every grid value and the first run of
+    each cell are validated here. Raises SweepFileError listing every problem."""
+    extra = tuple(extra_set)
+    if base_data is None:
+        base_scn, problems = _base_of(spec.base, folder, spec.set, extra)
+    else:
+        base_scn, problems = _with_set(base_data, base_source, spec.set, extra)
+    if base_scn is None:
+        raise SweepFileError(source, problems)
     base_toml = scenario_to_toml(base_scn)
     grid_keys = tuple(spec.grid)
-    problems = _grid_key_problems(grid_keys, source)
-    random_keys, random_problems = _random_keys(spec, tomllib.loads(base_toml), source)
+    key_problems = _grid_key_problems(grid_keys)
+    problems += key_problems
+    random_keys, random_problems = _random_keys(spec, tomllib.loads(base_toml))
     problems += random_problems
     plan = SweepPlan(
         spec=spec, text=text, source=source, base_toml=base_toml, base_scenario=base_scn,
         grid_keys=grid_keys, cells=tuple(itertools.product(*(spec.grid[k] for k in grid_keys))),
         random_keys=tuple(random_keys),
+        grid_dims=grid_keys if key_problems else grid_dim_names(grid_keys), extra_set=extra,
     )  # fmt: skip
     if not problems:
         problems += _probe_problems(plan)
     problems += _output_problems(plan)
     if problems:
-        raise SweepError("\n".join(problems))
+        raise SweepFileError(source, problems)
     return plan
 
 
@@ -328,106 +513,204 @@ def _toml(text: str, source: str) -> dict:
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise SweepError(f"{source}: is not valid TOML: {exc}") from None
+        raise SweepFileError(source, [Problem("", f"is not valid TOML: {exc}")]) from None
 
 
-def _validated_spec(data: dict, source: str) -> SweepSpec:
+def _spec_problems(exc: pydantic.ValidationError) -> list[Problem]:
+    problems = []
+    for err in exc.errors(include_url=False):
+        msg = err["msg"].removeprefix("Value error, ")
+        if err["type"] == "extra_forbidden":
+            msg = f"unknown key {err['loc'][-1]!r}"
+        problems.append(Problem(_format_loc(err["loc"]), msg))
+    return problems
+
+
+def _base_of(
+    ref: str, folder: Path, fixed: Sequence[str], extra: Sequence[str]
+) -> tuple[Scenario | None, list[Problem]]:
+    """The base scenario named by `ref` (a bundled name, or a path relative to the sweep
+    file's folder) with the overrides, or None and its problems."""
+    if not Path(ref).is_absolute() and (folder / ref).is_file():
+        ref = str(folder / ref)
     try:
-        return SweepSpec.model_validate(data)
-    except pydantic.ValidationError as exc:
-        lines = []
-        for err in exc.errors(include_url=False):
-            msg = err["msg"].removeprefix("Value error, ")
-            if err["type"] == "extra_forbidden":
-                msg = f"unknown key {err['loc'][-1]!r}"
-            lines.append(f"{source}: {_format_loc(err['loc'])}: {msg}")
-        raise SweepError("\n".join(lines)) from None
-
-
-def _base_scenario(spec: SweepSpec, data: dict, base_source: str, source: str) -> Scenario:
-    """The base scenario with the sweep's fixed `set` overrides."""
-    try:
-        data = apply_overrides(copy.deepcopy(data), [parse_override(s) for s in spec.set])
-        return validate_scenario(data, base_source)
+        base_source, base_text = resolve_source(ref)
+        base_data = tomllib.loads(base_text)
     except ScenarioError as exc:
-        raise SweepError(f"{source}: base: " + exc.render().replace("\n", "\n  ")) from None
-    except (ValueError, tomllib.TOMLDecodeError) as exc:
-        raise SweepError(f"{source}: set: {exc}") from None
+        return None, _scenario_problems(exc, "base")
+    except tomllib.TOMLDecodeError as exc:
+        return None, [Problem("base", f"{ref} is not valid TOML: {exc}")]
+    return _with_set(base_data, base_source, fixed, extra)
 
 
-def _grid_key_problems(grid_keys: tuple[str, ...], source: str) -> list[str]:
+def _with_set(
+    data: dict, base_source: str, fixed: Sequence[str], extra: Sequence[str]
+) -> tuple[Scenario | None, list[Problem]]:
+    """The base scenario with the file's `set` and the `--set` overrides, or None and every
+    problem: each override that does not parse, else what the scenario says."""
+    pairs, problems = [], []
+    for where, texts in (("set", fixed), ("--set", extra)):
+        for t in texts:
+            try:
+                pairs.append(parse_override(t))
+            except ValueError as exc:
+                problems.append(Problem(where, str(exc)))
+    if problems:
+        return None, problems
+    try:
+        return validate_scenario(apply_overrides(copy.deepcopy(data), pairs), base_source), []
+    except ScenarioError as exc:
+        return None, _scenario_problems(exc, f"base {exc.source}")
+    except ValueError as exc:
+        return None, [Problem("set", str(exc))]
+
+
+def _scenario_problems(exc: ScenarioError, where: str) -> list[Problem]:
+    return [Problem(f"{where}: {p.path}" if p.path else where, p.message) for p in exc.problems]
+
+
+def _grid_key_problems(grid_keys: tuple[str, ...]) -> list[Problem]:
     problems = []
     for key in grid_keys:
         try:
             _split_path(key)
         except ValueError as exc:
-            problems.append(f"{source}: grid.{key}: {exc}")
+            problems.append(Problem(f"grid.{key}", str(exc)))
     return problems
 
 
-def _random_keys(spec: SweepSpec, dump: dict, source: str) -> tuple[list[RandomKey], list[str]]:
+def _random_keys(spec: SweepSpec, dump: dict) -> tuple[list[RandomKey], list[Problem]]:
     """Every random key expanded (`robots[*]` to each follower) with its base value, and the
     problems: a relative draw of a key without a number, a draw that a grid axis sets."""
     root_index = [r["id"] for r in dump["robots"]].index(dump["leader"]["robot"])
     keys_out: list[RandomKey] = []
-    problems: list[str] = []
+    problems: list[Problem] = []
     for key, dist in spec.random.items():
         try:
             keys = _expand(key, dump, root_index)
         except ValueError as exc:
-            problems.append(f"{source}: random.{key}: {exc}")
+            problems.append(Problem(f"random.{key}", str(exc)))
             continue
         for k in keys:
             base = _base_value(k, dump)
             if isinstance(dist, Relative) and base is None:
                 problems.append(
-                    f"{source}: random.{key}: {k} has no numeric value in the base scenario "
-                    "(needed by dist = 'relative')"
+                    Problem(
+                        f"random.{key}",
+                        f"{k} has no numeric value in the base scenario (needed by dist = "
+                        "'relative')",
+                    )
                 )
             clash = [g for g in spec.grid if _overlaps(g, spec.grid[g], k)]
             if clash:  # the draw is applied after the grid value and would replace it
                 problems.append(
-                    f"{source}: random.{key}: {k} overlaps the grid axis {clash[0]}; a random "
-                    "draw would silently replace the grid values (list the other keys explicitly)"
+                    Problem(
+                        f"random.{key}",
+                        f"{k} overlaps the grid axis {clash[0]}; a random draw would silently "
+                        "replace the grid values (list the other keys explicitly)",
+                    )
                 )
             keys_out.append(RandomKey(k, dist, base))
     return keys_out, problems
 
 
-def _probe_problems(plan: SweepPlan) -> list[str]:
+def _probe_problems(plan: SweepPlan) -> list[Problem]:
     """Every grid value and the first run of each cell must make a valid scenario."""
     problems = []
     probe_runs = sorted({c * plan.spec.samples for c in range(len(plan.cells))})
     for run in probe_runs[:64]:
+        where = f"run {run} ({plan.cell_label(plan.cell_of(run))})"
         try:
             run_scenario(plan, run)
         except ScenarioError as exc:
-            problems.append(
-                f"{plan.source}: run {run} ({plan.cell_label(plan.cell_of(run))}): "
-                + exc.render().replace("\n", "; ")
-            )
+            problems += [
+                Problem(where, f"{p.path}: {p.message}" if p.path else p.message)
+                for p in exc.problems
+            ]
         except ValueError as exc:
-            problems.append(f"{plan.source}: run {run}: {exc}")
+            problems.append(Problem(where, str(exc)))
     return problems
 
 
-def _output_problems(plan: SweepPlan) -> list[str]:
-    """What the sweep keeps: full series of runs that exist, traces on the sample grid."""
-    spec, source, problems = plan.spec, plan.source, []
+def _output_problems(plan: SweepPlan) -> list[Problem]:
+    """What the sweep keeps: full series of runs that exist, metrics that exist, traces of
+    per-robot variables on the sample grid, over a horizon that no draw changes."""
+    from ..analysis._metrics import RUN_METRICS
+
+    spec, problems = plan.spec, []
     for k in spec.full_series:
         if k >= plan.n_runs:
             problems.append(
-                f"{source}: full_series: run {k} is not in the sweep (0..{plan.n_runs - 1})"
+                Problem("full_series", f"run {k} is not in the sweep (0..{plan.n_runs - 1})")
             )
+    unknown = [m for m in spec.metrics or () if m not in RUN_METRICS]
+    if unknown:
+        problems.append(
+            Problem(
+                "metrics",
+                f"unknown metric(s) {', '.join(unknown)}; available: {', '.join(RUN_METRICS)}",
+            )
+        )
     if spec.traces is not None:
-        rate = plan.base_scenario.sim.sample_rate
-        ratio = rate / spec.traces.rate
-        if abs(ratio - round(ratio)) > 1e-9:
-            problems.append(
-                f"{source}: traces.rate: {spec.traces.rate} Hz does not divide "
-                f"sim.sample_rate = {rate} Hz"
-            )
+        problems += _trace_problems(plan, spec.traces)
     return problems
+
+
+def _trace_problems(plan: SweepPlan, traces: Traces) -> list[Problem]:
+    from ..io._variables import VARIABLES
+
+    problems = []
+    rate = plan.base_scenario.sim.sample_rate
+    ratio = rate / traces.rate
+    if abs(ratio - round(ratio)) > 1e-9:
+        problems.append(
+            Problem("traces.rate", f"{traces.rate} Hz does not divide sim.sample_rate = {rate} Hz")
+        )
+    per_robot = {v.name for v in VARIABLES if v.dims == ("robot",)}
+    bad = [v for v in traces.vars if v not in per_robot]
+    if bad:
+        problems.append(
+            Problem(
+                "traces.vars",
+                f"unknown or not per-robot variable(s) {', '.join(bad)}; traces keep one value "
+                f"per follower: {', '.join(sorted(per_robot))} (docs/results.md)",
+            )
+        )
+    if "sim.t_final" in plan.inputs:
+        problems.append(
+            Problem(
+                "random.sim.t_final",
+                "cannot be drawn while traces are kept (their time axis is fixed)",
+            )
+        )
+    return problems
+
+
+def outputs_of(plan: SweepPlan) -> tuple[tuple[int, ...], tuple[str, ...]]:
+    """Follower ids and the metrics a sweep keeps; the trace variables are checked against a
+    2-sample dummy result of the base (a plant or controller of one's own may lack some)."""
+    import jax
+    import jax.numpy as jnp
+
+    from ..analysis._metrics import FORMATION_COLUMNS
+    from ..io._results import to_dataset
+    from ..scenario._build import build
+    from ..sim._simulate import Trajectory
+
+    built = build(plan.base_scenario)
+    wanted = tuple(plan.spec.metrics) if plan.spec.metrics is not None else FORMATION_COLUMNS
+    if plan.spec.traces is not None:
+        shapes = jax.eval_shape(built.loop.record, jnp.asarray(0.0), built.y0)
+        record = jax.tree.map(lambda s: np.zeros((2, *s.shape), s.dtype), shapes)
+        traj = Trajectory(np.array([0.0, built.t_final]), record, None, 0, 0)
+        ds_vars = set(to_dataset(built, traj).data_vars)
+        missing = [v for v in plan.spec.traces.vars if v not in ds_vars]
+        if missing:
+            raise SweepFileError(
+                plan.source,
+                [Problem("traces.vars", f"not in this scenario's result: {', '.join(missing)}")],
+            )
+    return built.follower_ids, wanted
 
 
 def scenario_from(base_toml: str, overrides: list[str], source: str = "run") -> Scenario:
