@@ -15,9 +15,11 @@ FIGURES = (
 )
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 SHORT = ["--set", "sim.t_final=0.5"]
-# The metrics table covers t >= 10 s, so a run that prints one must reach past 10 s.
+# A 12 s run: the metrics cover its second half (the paper's t >= 10 s needs 20 s).
 LONG = ["--set", "sim.t_final=12", "--set", "sim.sample_rate=12.5"]
 TABLE_HEADERS = ("robot", "leader", "RMS |e1|", "max |e1|", "RMS |e2|", "max |e2|", "peak |tau|")
+# each under its name: rich would read "[m]" as a markup tag and drop it if it were not escaped
+TABLE_UNITS = ("[m]", "[rad]", "[N m]")
 
 
 def invoke(runner, *args: str):

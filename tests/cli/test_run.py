@@ -1,7 +1,7 @@
 """`phalanx run` and `phalanx metrics` on a good scenario: outputs, the table, the written
 scenario re-running bit for bit. In-process (typer's CliRunner); the metrics run is 12 s at
-12.5 Hz (the table covers t >= 10 s), whose chunks of 4 s hold 51 samples at most, as the 0.5 s
-run at 100 Hz: both share one compiled program."""
+12.5 Hz (the table covers its second half), whose chunks of 4 s hold 51 samples at most, as
+the 0.5 s run at 100 Hz: both share one compiled program."""
 
 from __future__ import annotations
 
@@ -62,7 +62,7 @@ def test_run_exits_0_and_writes_everything(long_run):
 def test_run_prints_the_metrics_table(long_run):
     _, result = long_run
     out = result.stdout
-    assert "paper-sine: per-follower metrics (t >= 10 s)" in out
+    assert "paper-sine: per-follower metrics, t in [6, 12] s (second half of a 12 s run)" in out
     for header in TABLE_HEADERS:
         assert header in out, header
     rows = [line for line in out.splitlines() if line.startswith("│")]

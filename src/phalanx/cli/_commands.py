@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any, Literal, cast
 
 from .._config import set_process_defaults
 
@@ -26,7 +26,11 @@ from ._common import (  # noqa: E402
     console,
     err_console,
     fail,
+    frame_records,
+    metric_warnings,
+    print_json,
     reports_errors,
+    table_text,
     writable_dir,
 )
 
@@ -34,9 +38,31 @@ app = typer.Typer(
     name="phalanx",
     help="Secure leader-follower formations of nonholonomic robots under deception attacks.",
     no_args_is_help=True,
-    add_completion=False,
+    add_completion=True,
     pretty_exceptions_enable=False,
+    # plain help: units in brackets ([s], [m/s]) are text, not rich markup tags
+    rich_markup_mode=None,
 )
+
+
+def _version(value: bool) -> None:
+    if value:
+        from .. import __version__
+
+        console.print(f"phalanx {__version__}", highlight=False)
+        raise typer.Exit()
+
+
+@app.callback()
+def _main(
+    version: Annotated[
+        bool,
+        typer.Option(
+            "--version", callback=_version, is_eager=True, help="Print the version and exit."
+        ),
+    ] = False,
+) -> None:
+    """Secure leader-follower formations of nonholonomic robots under deception attacks."""
 
 
 def command(*args, **kwargs):
@@ -59,25 +85,101 @@ SetOption = Annotated[
 ]
 
 
-def _metrics_table(ds, title: str) -> Table:
+WindowOption = Annotated[
+    str | None,
+    typer.Option(
+        "--window",
+        help="Analysis window of the metrics, 'T0:T1' in seconds ('10:80', '10:', ':40'). "
+        "Default: the paper's t >= 10 s where the run is long enough, otherwise its second "
+        "half (the table title says which).",
+    ),
+]
+JsonOption = Annotated[
+    bool,
+    typer.Option(
+        "--json", help="Print the tables as JSON on stdout (messages and progress on stderr)."
+    ),
+]
+FormatOption = Annotated[
+    Literal["png", "pdf", "svg"], typer.Option("--format", help="Figure file format.")
+]
+DpiOption = Annotated[
+    int | None,
+    typer.Option("--dpi", min=20, max=2400, help="Figure resolution [dots/inch] (png)."),
+]
+StyleOption = Annotated[
+    Literal["paper", "screen"],
+    typer.Option(
+        "--style",
+        help="paper: single-column, serif, no title; screen: larger, with titles.",
+    ),
+]
+TitlesOption = Annotated[
+    bool | None,
+    typer.Option(
+        "--titles/--no-titles", help="Put 'Fig. N - scenario' above each figure (default: style's)."
+    ),
+]
+
+# the run table: (column of px.metrics, header, format)
+RUN_COLUMNS = (
+    ("leader", "leader", "{:d}"),
+    ("rms_e1", "RMS |e1|\n[m]", "{:.4f}"),
+    ("max_e1", "max |e1|\n[m]", "{:.4f}"),
+    ("rms_e2", "RMS |e2|\n[rad]", "{:.4f}"),
+    ("max_e2", "max |e2|\n[rad]", "{:.4f}"),
+    ("peak_tau", "peak |tau|\n[N m]", "{:.1f}"),
+)
+
+
+def _figure_options(fmt: str, dpi: int | None, style: str, titles: bool | None):
+    """The figure options of --format, --dpi, --style, --titles (bad values: PlotError, exit
+    2); titles default to on for the screen style only."""
     import phalanx as px
 
-    m = px.metrics(ds)
-    table = Table(title=title, title_justify="left")
-    for col in ("robot", "leader", "RMS |e1| [m]", "max |e1| [m]", "RMS |e2| [rad]",
-                "max |e2| [rad]", "peak |tau| [N m]"):  # fmt: skip
-        table.add_column(col, justify="right")
-    for rid, r in m.iterrows():
-        table.add_row(
-            str(int(rid)),
-            str(int(r.leader)),
-            f"{float(r.rms_e1):.4f}",
-            f"{float(r.max_e1):.4f}",
-            f"{float(r.rms_e2):.4f}",
-            f"{float(r.max_e2):.4f}",
-            f"{float(r.peak_tau):.1f}",
-        )
-    return table
+    extra = {} if dpi is None else {"dpi": dpi}
+    shown = titles if titles is not None else style == "screen"
+    return px.plots.FigureOptions(
+        format=cast(Any, fmt), style=cast(Any, style), titles=shown, **extra
+    )
+
+
+def _metrics(ds, window: str | None, shown: tuple[str, ...] | None = None):
+    """px.metrics over the window; its warnings on stderr, only those about the `shown`
+    columns if given."""
+    import phalanx as px
+
+    with metric_warnings(shown):
+        return px.metrics(ds, window=window)
+
+
+def _window_text(table) -> str:
+    """What the analysis window of a px.metrics table is, for a table title."""
+    return table.attrs["window"].description
+
+
+def _metrics_table(table, title: str) -> Table:
+    import math
+
+    out = Table(title=table_text(title), title_justify="left")
+    out.add_column("robot", justify="right")
+    for _, header, _ in RUN_COLUMNS:
+        out.add_column(table_text(header), justify="right")
+    for rid, row in table.iterrows():
+        cells = []
+        for col, _, form in RUN_COLUMNS:
+            value = row[col]
+            if col == "leader":
+                cells.append(form.format(int(value)))
+            else:
+                cells.append("-" if not math.isfinite(float(value)) else form.format(float(value)))
+        out.add_row(str(int(rid)), *cells)
+    return out
+
+
+def _metrics_json(table) -> list[dict]:
+    rows = table.reset_index()
+    return frame_records(rows[["robot", *(c for c, _, _ in RUN_COLUMNS)]])
 
 
 def _impulse(scenario_toml: str) -> bool:
@@ -94,14 +196,30 @@ def run(
         Path, typer.Option("--out", "-o", help="Output folder (created if missing).")
     ] = Path("runs/latest"),
     set_: SetOption = None,
-    figures: Annotated[bool, typer.Option(help="Write the paper-style PNG figures.")] = True,
+    figures: Annotated[bool, typer.Option(help="Write the paper's figures.")] = True,
+    fmt: FormatOption = "png",
+    dpi: DpiOption = None,
+    style: StyleOption = "paper",
+    titles: TitlesOption = None,
+    window: WindowOption = None,
+    lossless: Annotated[
+        bool,
+        typer.Option(
+            "--lossless",
+            help="Store every bit of every float in result.nc (default: rounded to 2^-28 "
+            "relative, far below the solver tolerance; docs/results.md).",
+        ),
+    ] = False,
+    json_: JsonOption = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
 ) -> None:
     """Simulate a scenario; write result.nc, scenario.toml and figures to the output folder,
-    and print per-follower metrics (RMS and max |e1|, |e2| over t >= 10 s, peak |tau|)."""
+    and print per-follower metrics (RMS and max |e1|, |e2| over the analysis window, peak
+    |tau|)."""
     import phalanx as px
 
     scn = px.load_scenario(scenario, set=set_ or [])
+    options = _figure_options(fmt, dpi, style, titles) if figures else None
     out = writable_dir(out)
     px.enable_compilation_cache()
     built = px.build(scn)
@@ -111,32 +229,63 @@ def run(
         ds = px.simulate(built, progress=not quiet)
     except px.SimulationError as exc:
         ds, failure = exc.dataset, exc
-    path = px.save(ds, out / "result.nc")
+    path = px.save(ds, out / "result.nc", significant_bits=52 if lossless else None)
     written = [path, out / "scenario.toml"]
-    if figures:
-        written += px.plots.write_figures(ds, out, impulse_panels=_impulse(ds.attrs["scenario"]))
-    console.print(_metrics_table(ds, f"{scn.name}: per-follower metrics (t >= 10 s)"))
-    console.print(f"solver: {built.settings.method}, {ds.attrs['num_steps']} steps "
-                  f"({ds.attrs['num_rejected_steps']} rejected)")  # fmt: skip
-    console.print("wrote: " + ", ".join(str(p) for p in written), highlight=False)
+    if options is not None:
+        written += px.plots.write_figures(
+            ds, out, impulse_panels=_impulse(ds.attrs["scenario"]), options=options
+        )
+    table = _metrics(ds, window, shown=tuple(c for c, _, _ in RUN_COLUMNS))
+    solver = {
+        "method": built.settings.method,
+        "steps": int(ds.attrs["num_steps"]),
+        "rejected_steps": int(ds.attrs["num_rejected_steps"]),
+    }
+    if json_:
+        print_json({
+            "scenario": scn.name,
+            "status": ds.attrs["status"],
+            "failure": ds.attrs["failure"],
+            "window": _window_text(table),
+            "metrics": _metrics_json(table),
+            "solver": solver,
+            "written": [str(p) for p in written],
+        })  # fmt: skip
+    else:
+        console.print(
+            _metrics_table(table, f"{scn.name}: per-follower metrics, {_window_text(table)}")
+        )
+        console.print(f"solver: {solver['method']}, {solver['steps']} steps "
+                      f"({solver['rejected_steps']} rejected)")  # fmt: skip
+        console.print("wrote: " + ", ".join(str(p) for p in written), highlight=False)
     if failure is not None:
         raise fail(f"{failure}; the samples up to then are in {path}", EXIT_NUMERICAL_FAILURE)
 
 
 @command()
 def validate(
-    files: Annotated[list[str], typer.Argument(help="Scenario files or bundled names.")],
+    files: Annotated[
+        list[str], typer.Argument(help="Scenario or sweep files, or bundled scenario names.")
+    ],
     set_: Annotated[list[str] | None, typer.Option("--set", help="Overrides, key=value.")] = None,
 ) -> None:
-    """Check scenario files without running them: prints 'ok' or every error."""
+    """Check scenario or sweep files without running them: prints 'ok' or every error."""
     import phalanx as px
+
+    from ..sweep._spec import is_sweep_file, validate_sweep_file
 
     failed = False
     for f in files:
         try:
-            px.build(px.load_scenario(f, set=set_ or []))
+            if is_sweep_file(f):
+                validate_sweep_file(f, set=set_ or [])
+            else:
+                px.build(px.load_scenario(f, set=set_ or []))
         except px.ScenarioError as exc:
             err_console.print(exc.render(), highlight=False, markup=False)
+            failed = True
+        except px.SweepError as exc:
+            err_console.print(str(exc), highlight=False, markup=False)
             failed = True
         else:
             console.print(f"{f}: ok", highlight=False)
@@ -203,11 +352,12 @@ def _frame_tables(df, columns, title: str, keys=("robot",)) -> list[Table]:
     tables = []
     for n, group in enumerate(groups):
         # borderless (box.SIMPLE): set apart from the main run table, whose rows start with a bar
-        table = Table(title=title if n == 0 else None, title_justify="left", box=box.SIMPLE)
+        heading = table_text(title) if n == 0 else None
+        table = Table(title=heading, title_justify="left", box=box.SIMPLE)
         for k in keys:
             table.add_column(k, justify="right", no_wrap=True)
         for c in group:
-            table.add_column(column_label(c), justify="right", no_wrap=True)
+            table.add_column(table_text(column_label(c)), justify="right", no_wrap=True)
         for _, row in df.iterrows():
             table.add_row(*[str(row[k]) for k in keys], *[fmt(row[c]) for c in group])
         tables.append(table)
@@ -215,7 +365,11 @@ def _frame_tables(df, columns, title: str, keys=("robot",)) -> list[Table]:
 
 
 @command()
-def metrics(result: Annotated[Path, typer.Argument(help="A result.nc written by `phalanx run`.")]):
+def metrics(
+    result: Annotated[Path, typer.Argument(help="A result.nc written by `phalanx run`.")],
+    window: WindowOption = None,
+    json_: JsonOption = False,
+):
     """Print the per-follower metrics of an existing result: the run table, then IAE/ITAE,
     settling times, ultimate bounds, effort, chattering and attack-bound estimates (formulas:
     docs/results.md, Metrics), with formation rows (mean, max over followers)."""
@@ -224,16 +378,28 @@ def metrics(result: Annotated[Path, typer.Argument(help="A result.nc written by 
     from ..analysis._report import metrics_frame
 
     ds = px.open_result(result)
+    with metric_warnings():
+        table = px.metrics(ds, window=window)
+        df = metrics_frame({"result": ds}, window=window)  # its warnings are the same ones
+    name = ds.attrs.get("scenario_name", str(result))
+    if json_:
+        print_json({
+            "scenario": name,
+            "status": ds.attrs.get("status"),
+            "window": _window_text(table),
+            "metrics": _metrics_json(table),
+            "extended": frame_records(df[["robot", *EXTENDED_COLUMNS]]),
+        })  # fmt: skip
+        return
     console.print(
-        _metrics_table(ds, f"{ds.attrs.get('scenario_name', result)} ({ds.attrs.get('status')})")
+        _metrics_table(table, f"{name} ({ds.attrs.get('status')}), {_window_text(table)}")
     )
-    df = metrics_frame({"result": ds})
     console.print(
         *_frame_tables(
             df[["robot", *EXTENDED_COLUMNS]],
             EXTENDED_COLUMNS,
-            "more metrics (tracking, chattering over t >= 10 s; settling to |e| <= 0.05; "
-            "ultimate bound: last quarter of the run)",
+            f"more metrics (tracking, chattering over {_window_text(table)}; settling to "
+            "|e| <= 0.05; ultimate bound: last quarter of the run)",
         )
     )
 
@@ -242,16 +408,21 @@ def metrics(result: Annotated[Path, typer.Argument(help="A result.nc written by 
 def plot(
     result: Annotated[Path, typer.Argument(help="A result.nc written by `phalanx run`.")],
     out: Annotated[
-        Path | None, typer.Option(help="Folder for the PNGs (default: beside it).")
+        Path | None, typer.Option(help="Folder for the figures (default: beside it).")
     ] = None,
+    fmt: FormatOption = "png",
+    dpi: DpiOption = None,
+    style: StyleOption = "paper",
+    titles: TitlesOption = None,
 ) -> None:
     """Redraw the figures of an existing result (never re-simulates)."""
     import phalanx as px
 
+    options = _figure_options(fmt, dpi, style, titles)
     ds = px.open_result(result)
     out = writable_dir(out or result.parent)
     impulse = _impulse(ds.attrs.get("scenario", ""))
-    for p in px.plots.write_figures(ds, out, impulse_panels=impulse):
+    for p in px.plots.write_figures(ds, out, impulse_panels=impulse, options=options):
         console.print(f"wrote {p}", highlight=False)
 
 
@@ -272,6 +443,12 @@ def compare(
         typer.Option("--set", help="Scenario overrides applied to every run, key=value."),
     ] = None,
     figures: Annotated[bool, typer.Option(help="Write the overlay figures.")] = True,
+    fmt: FormatOption = "png",
+    dpi: DpiOption = None,
+    style: StyleOption = "paper",
+    titles: TitlesOption = None,
+    window: WindowOption = None,
+    json_: JsonOption = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bars.")] = False,
 ) -> None:
     """Run one scenario once per controller (same seed, same attacks: every follower switched
@@ -291,23 +468,37 @@ def compare(
         )
     if len(set(kinds)) != len(kinds):
         raise fail("--controllers: a kind is listed twice")
+    options = _figure_options(fmt, dpi, style, titles) if figures else None
     base = px.load_scenario(scenario, set=set_ or [])
     controller_plan(base, kinds)  # validate every run before writing or simulating any
     out = writable_dir(out)
     px.enable_compilation_cache()
-    result = px.compare(base, kinds, out=out, figures=figures, progress=not quiet)
-    form = result.frame[result.frame.robot == "mean"]
-    console.print(
-        *_frame_tables(
-            form,
-            COMPACT_COLUMNS,
-            f"{base.name}: formation metrics (mean over followers)",
-            keys=("controller",),
+    with metric_warnings(COMPACT_COLUMNS):
+        result = px.compare(
+            base,
+            kinds,
+            out=out,
+            figures=figures,
+            figure_options=options,
+            window=window,
+            progress=not quiet,
         )
-    )
-    failed = [k for k, ds in result.results.items() if ds.attrs.get("status") != "ok"]
+    form = result.frame[result.frame.robot == "mean"]
+    title = f"{base.name}: formation metrics (mean over followers; {result.window.description})"
     written = [result.report, result.csv, *result.figures]
-    console.print("wrote: " + ", ".join(str(p) for p in written), highlight=False)
+    failed = [k for k, ds in result.results.items() if ds.attrs.get("status") != "ok"]
+    if json_:
+        print_json({
+            "scenario": base.name,
+            "window": result.window.description,
+            "formation": frame_records(form),
+            "followers": frame_records(result.frame[result.frame.robot != "mean"]),
+            "failed": {k: result.results[k].attrs.get("failure") for k in failed},
+            "written": [str(p) for p in written],
+        })  # fmt: skip
+    else:
+        console.print(*_frame_tables(form, COMPACT_COLUMNS, title, keys=("controller",)))
+        console.print("wrote: " + ", ".join(str(p) for p in written), highlight=False)
     if failed:
         raise fail(
             "run stopped for "
@@ -322,17 +513,30 @@ def animate(
     out: Annotated[Path, typer.Option("--out", "-o", help="formation.gif or .mp4")] = Path(
         "formation.gif"
     ),
-    fps: Annotated[int, typer.Option(min=1, max=120, help="Frames per second.")] = 20,
+    fps: Annotated[int, typer.Option(min=1, max=120, help="Frames per second [1/s].")] = 20,
     every: Annotated[
         int, typer.Option(min=1, help="Use every K-th sample of the result as a frame.")
     ] = 10,
     trail: Annotated[float, typer.Option(min=0.0, help="Trail length [s].")] = 10.0,
+    dpi: Annotated[int, typer.Option(min=20, max=600, help="Frame resolution [dots/inch].")] = 80,
+    labels: Annotated[bool, typer.Option(help="Label each robot with its id.")] = True,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
 ) -> None:
-    """Animate a result: robots as oriented triangles, sensor points, leader-follower links
-    (red dashed while that link is attacked), trails. GIF via Pillow; MP4 needs ffmpeg."""
+    """Animate a result: robots as oriented triangles labelled with their ids, sensor points,
+    leader-follower links (red dashed while that link is attacked), trails, in a frame that
+    holds every robot throughout. GIF via Pillow; MP4 needs ffmpeg."""
     import phalanx as px
 
-    written = px.animate(px.open_result(result), out, fps=fps, every=every, trail=trail)
+    written = px.animate(
+        px.open_result(result),
+        out,
+        fps=fps,
+        every=every,
+        trail=trail,
+        dpi=dpi,
+        labels=labels,
+        progress=not quiet,
+    )
     console.print(f"wrote {written.path} ({written.frames} frames)", highlight=False)
 
 

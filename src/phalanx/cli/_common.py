@@ -7,9 +7,12 @@ failed. Bad input never gives a traceback.
 
 from __future__ import annotations
 
+import contextlib
 import functools
+import sys
 import tempfile
-from collections.abc import Callable
+import warnings
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import ParamSpec, TypeVar
 
@@ -36,14 +39,74 @@ def fail(message: str, code: int = EXIT_BAD_INPUT) -> typer.Exit:
 
 
 def one_line(exc: PhalanxError) -> str:
-    """The error as the one line the command prints: a scenario's problems joined, a sweep
-    file's first problem with the count of the others."""
+    """The error as the command prints it: one line, or for a scenario or sweep file every
+    problem, one per indented line."""
     if isinstance(exc, ScenarioError):
         return exc.render().replace("\n", "\n       ")
     lines = str(exc).splitlines() or [type(exc).__name__]
     if isinstance(exc, SweepError) and len(lines) > 1:
-        return f"{lines[0]} (and {len(lines) - 1} more problem(s))"
+        return "\n       ".join(lines)
     return " ".join(" ".join(lines).split())
+
+
+@contextlib.contextmanager
+def metric_warnings(shown: tuple[str, ...] | None = None) -> Iterator[None]:
+    """Print the MetricWarnings raised inside as "warning: ..." lines on stderr (only those
+    about the `shown` metrics, if given); other warnings pass on unchanged."""
+    from ..analysis._metrics import MetricWarning
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", MetricWarning)
+        yield
+    seen: set[str] = set()
+    for w in caught:
+        if not issubclass(w.category, MetricWarning):
+            warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+            continue
+        text = str(w.message)
+        if text in seen:  # the same reason from two tables of one command
+            continue
+        seen.add(text)
+        if shown is None or _metric_names(text) & set(shown):
+            err_console.print(f"[yellow]warning:[/] {escape(text)}", highlight=False)
+
+
+def _metric_names(message: str) -> set[str]:
+    """The metrics a MetricWarning names: "rms_e1, max_e1 of robot 3: why", possibly after a
+    controller's "secure: "."""
+    head, _, rest = message.partition(": ")
+    if " of " not in head and " " not in head:  # a controller prefix
+        head = rest.partition(": ")[0]
+    return set(head.split(" of ", 1)[0].split(", "))
+
+
+def table_text(text: str) -> str:
+    """`text` for a rich table: units in brackets ([m], [rad/s]) are not markup tags."""
+    return escape(text)
+
+
+def print_json(payload: object) -> None:
+    """`payload` as JSON on stdout (NaN as null: JSON has no NaN), nothing else on stdout."""
+    import json
+    import math
+
+    def clean(value: object) -> object:
+        if isinstance(value, float):
+            return value if math.isfinite(value) else None
+        if isinstance(value, dict):
+            return {str(k): clean(v) for k, v in value.items()}
+        if isinstance(value, list | tuple):
+            return [clean(v) for v in value]
+        if hasattr(value, "item"):  # numpy scalars
+            return clean(value.item())
+        return value
+
+    sys.stdout.write(json.dumps(clean(payload), indent=2, allow_nan=False) + "\n")
+
+
+def frame_records(df) -> list[dict]:
+    """A pandas DataFrame as JSON-ready rows (column -> value)."""
+    return [dict(zip(df.columns, row, strict=True)) for row in df.itertuples(index=False)]
 
 
 def reports_errors(command: Callable[P, R]) -> Callable[P, R]:
