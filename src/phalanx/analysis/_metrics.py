@@ -16,7 +16,6 @@ from typing import NamedTuple, cast
 import numpy as np
 import pandas as pd
 import xarray as xr
-from scipy import signal
 
 from .._errors import ResultError
 
@@ -341,6 +340,8 @@ def _spectrum(w: xr.DataArray, rest: list[Hashable], dim: str | None):
     x = w.transpose(*rest, *([dim] if dim in w.dims else []), "time").values
     rate = 1.0 / float(np.median(np.diff(w.time.values)))
     nseg = segment_samples(x.shape[-1], rate)
+    from scipy import signal  # here, not at the top: importing it costs 0.5-1.5 s
+
     freqs, psd = signal.welch(
         x - x.mean(-1, keepdims=True),
         fs=rate, window="hann", nperseg=nseg, noverlap=nseg // 2, detrend=False, axis=-1,
