@@ -18,9 +18,10 @@ from __future__ import annotations
 
 import functools
 import os
+import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import ParamSpec, TypeVar
+from typing import NoReturn, ParamSpec, TypeVar
 
 from ._errors import PhalanxError
 
@@ -70,6 +71,110 @@ def set_process_defaults() -> None:
     os.environ.setdefault("XLA_FLAGS", XLA_SINGLE_THREAD)
     os.environ.setdefault("EQX_ON_ERROR", "nan")
     os.environ.setdefault("JAX_ENABLE_X64", "1")
+
+
+class _DeferredDask:
+    """xarray's record of dask as a duck-array library (its `DuckArrayModule("dask")`),
+    resolved only once dask.array is imported: until then no dask array can exist, so its array
+    type is the empty tuple; anything else asked of it imports dask, as xarray would have."""
+
+    def __init__(self, factory: Callable[[str], object], cache: dict) -> None:
+        self._factory, self._cache = factory, cache
+
+    def _real(self) -> object:
+        real = self._factory("dask")
+        self._cache["dask"] = real
+        return real
+
+    @property
+    def type(self) -> tuple:
+        if "dask.array" not in sys.modules:
+            return ()
+        return self._real().type  # type: ignore[attr-defined]
+
+    def __getattr__(self, name: str):
+        return getattr(self._real(), name)
+
+
+def _unless_dask(fn: Callable, default: object) -> Callable:
+    """`fn`, answering `default` while dask is not imported (no dask object exists then)."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        if "dask" not in sys.modules:
+            return default
+        return fn(*args, **kwargs)
+
+    wrapper.__phalanx_deferred__ = True  # type: ignore[attr-defined]
+    return wrapper
+
+
+def defer_dask_in_xarray() -> None:
+    """Keep xarray from importing dask (and with it scipy, distributed and the rest, about a
+    second) in a process that uses no dask: with dask installed, xarray imports dask.array the
+    first time it builds a variable (to check whether the data is a dask array) and
+    dask.distributed when it writes a NetCDF file (to choose a lock for a dask scheduler).
+    Both questions have the answer "no dask" while dask is not imported, so here they are
+    answered without importing it, and as before once anything imports dask. Idempotent; does
+    nothing if dask is already imported or this xarray does not have these internals."""
+    if "dask" in sys.modules:
+        return
+    try:
+        from xarray.backends import locks, writers
+        from xarray.core import utils as core_utils
+        from xarray.namedarray import pycompat
+        from xarray.namedarray import utils as named_utils
+    except ImportError:
+        return
+    cache = getattr(pycompat, "_cached_duck_array_modules", None)
+    factory = getattr(pycompat, "DuckArrayModule", None)
+    if isinstance(cache, dict) and factory is not None and "dask" not in cache:
+        cache["dask"] = _DeferredDask(factory, cache)
+    for module, name, default in (
+        (named_utils, "is_dask_collection", False),
+        (core_utils, "is_dask_collection", False),
+        (locks, "get_dask_scheduler", None),
+        (writers, "get_dask_scheduler", None),
+    ):
+        fn = getattr(module, name, None)
+        if callable(fn) and not getattr(fn, "__phalanx_deferred__", False):
+            setattr(module, name, _unless_dask(fn, default))
+
+
+def equinox_on_error() -> str:
+    """equinox's runtime-error mode in this process: what it read from EQX_ON_ERROR when it
+    was imported (the environment's value if it is not imported yet)."""
+    config = sys.modules.get("equinox._config")
+    value = getattr(config, "EQX_ON_ERROR", None)
+    return str(value) if value is not None else os.environ.get("EQX_ON_ERROR", "raise")
+
+
+def exit_process(code: int | str | None = 0) -> NoReturn:
+    """End a command's process now, as `sys.exit(code)` would, without Python's finalization.
+
+    After a run, tearing the interpreter down (freeing every module, JAX's compiled programs
+    and the XLA runtime one object at a time) takes a second or more; the operating system
+    reclaims all of it at once. The exit handlers still run (they flush logs, wait for JAX's
+    pending effects), then the standard streams are flushed and the process ends with `code`
+    (None is 0; anything but an int is printed to stderr and gives 1, as with sys.exit)."""
+    import atexit
+
+    if code is None:
+        status = 0
+    elif isinstance(code, int):
+        status = code
+    else:
+        print(code, file=sys.stderr)
+        status = 1
+    try:
+        atexit._run_exitfuncs()
+    finally:
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError):  # a closed or broken pipe: nothing left to say
+                pass
+        os._exit(status)
 
 
 def compilation_cache_dir() -> Path:

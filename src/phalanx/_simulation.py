@@ -12,7 +12,7 @@ from typing import Any
 
 import xarray as xr
 
-from ._config import float64, require_float64
+from ._config import defer_dask_in_xarray, float64, require_float64
 from ._errors import Problem, ScenarioError, SimulationError
 from ._progress import Progress, run_bar
 from ._shapes import TimeLike, Times
@@ -44,6 +44,7 @@ def simulate(model: Scenario | BuiltScenario, *, progress: Progress = False) -> 
     each integration chunk instead. A run that stops early (a guard: leader-follower distance,
     speed, position or a non-finite state; a solver failure; Ctrl-C) raises SimulationError
     with the partial Dataset, the robot, the quantity and the time."""
+    defer_dask_in_xarray()  # a run needs no dask: xarray need not import it (nor scipy with it)
     built = model if isinstance(model, BuiltScenario) else build(model)
     name = built.scenario.name
     with run_bar(name, built.t_final, progress) as on_progress:

@@ -24,6 +24,7 @@ from jax.flatten_util import ravel_pytree
 
 from ..formation._geometry import pair_geometry
 from ._closed_loop import ClosedLoop, ControllerGroup, FleetState, PlantGroup, Record
+from ._program_cache import call_cached
 from ._solvers import ADAPTIVE_SOLVERS, FIXED_SOLVERS
 
 
@@ -94,6 +95,11 @@ def _guard_violations(loop: ClosedLoop, y: FleetState, guards: Guards):
         "position": jnp.any(jnp.abs(pose[:, :2]) > guards.max_position, axis=-1),
         "finite": ~finite,
     }
+
+
+# The same check on the host (the state at t = 0, a diagnosis): one compiled program instead of
+# a few dozen single operations, each compiled (or loaded from the persistent cache) on first use.
+_guard_violations_now = eqx.filter_jit(_guard_violations)
 
 
 def _event_fn(guards: Guards):
@@ -240,7 +246,7 @@ def padded_times(ts: np.ndarray, chunk: Chunk, width: int) -> np.ndarray:
 def failed_at_start(loop: ClosedLoop, y0: FleetState, guards: Guards) -> Trajectory | None:
     """A run whose initial state already violates a guard: its t = 0 sample and why (None if
     the initial state is fine)."""
-    if not any(np.any(v) for v in _guard_violations(loop, y0, guards).values()):
+    if not any(np.any(v) for v in _guard_violations_now(loop, y0, guards).values()):
         return None
     record0 = jax.tree.map(lambda a: np.asarray(a)[None], loop.record(jnp.asarray(0.0), y0))
     probe = ChunkOutput(
@@ -299,8 +305,10 @@ def integrate(
     """Integrate `loop` from `y0` over [0, t_final]; outputs sampled at `sample_rate` Hz.
 
     The integration is split into chunks (see `plan_chunks`), each one call of the same compiled
-    program; `on_progress(fraction)` is called after each. A guard violation, a solver failure
-    or Ctrl-C ends the run early and the samples computed so far are returned.
+    program (`solve_chunk`, through the program cache of sim/_program_cache.py where it is on:
+    a later process then does not trace it again); `on_progress(fraction)` is called after
+    each. A guard violation, a solver failure or Ctrl-C ends the run early and the samples
+    computed so far are returned.
     """
     guards = Guards() if guards is None else guards
     ts = sample_times(t_final, sample_rate)
@@ -312,8 +320,8 @@ def integrate(
     log, y = RunLog(), y0
     for chunk in chunks:
         try:
-            out = solve_chunk(
-                loop, y, jnp.asarray(chunk.t0), jnp.asarray(chunk.t1),
+            out = call_cached(
+                "solve_chunk", solve_chunk, loop, y, jnp.asarray(chunk.t0), jnp.asarray(chunk.t1),
                 jnp.asarray(padded_times(ts, chunk, width)), settings, guards,
             )  # fmt: skip
             out = jax.device_get(out)
@@ -339,7 +347,8 @@ _GUARD_TEXT = {
 def _diagnose(loop: ClosedLoop, out: ChunkOutput, t_end: float, guards: Guards) -> Failure:
     """Turn a chunk that ended early into a Failure naming robot, quantity and time."""
     y_last = out.final
-    violations = {k: np.asarray(v) for k, v in _guard_violations(loop, y_last, guards).items()}
+    violations = _guard_violations_now(loop, y_last, guards)
+    violations = {k: np.asarray(v) for k, v in violations.items()}
     if violations["finite"].any():
         return Failure(t_end, _first_nonfinite_robot(loop, y_last), *_GUARD_TEXT["finite"])
     for key in ("distance", "speed", "position"):
