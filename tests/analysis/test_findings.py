@@ -78,6 +78,7 @@ def assert_honest(text: str) -> None:
         assert lo != hi, (lo, hi, text)
 
 
+@pytest.mark.slow  # runs compare twice (about 50 s)
 def test_two_robot_findings_name_the_tuned_gains_and_the_missing_attack(two_robots):
     text = two_robots.findings
     assert_honest(text)
@@ -90,11 +91,13 @@ def test_two_robot_findings_name_the_tuned_gains_and_the_missing_attack(two_robo
     assert re.search(r"max a_hat_v = [\d.]+ m/s against max\|a_v\| = [\d.]+ m/s", text)
 
 
+@pytest.mark.slow  # runs compare twice (about 50 s)
 def test_compare_keeps_the_scenario_s_own_gains_for_its_kind(two_robots):
     scn = two_robots.results["secure"].attrs["scenario"]
     assert "k1 = 10.0" in scn and "gamma_v = 1.0" in scn
 
 
+@pytest.mark.slow  # runs compare twice (about 50 s)
 def test_two_second_findings_do_not_call_one_second_an_oscillation(two_seconds):
     text = two_seconds.findings
     assert_honest(text)
@@ -107,6 +110,7 @@ def test_two_second_findings_do_not_call_one_second_an_oscillation(two_seconds):
     assert "t in [1, 2] s (second half of a 2 s run)" in two_seconds.report_markdown
 
 
+@pytest.mark.slow  # runs compare twice (about 50 s)
 def test_a_failed_run_is_said_to_have_failed(two_seconds):
     ds = two_seconds.results["secure"]
     cut = ds.sel(time=slice(None, 0.4)).copy()

@@ -55,6 +55,7 @@ def test_run_writes_the_requested_figure_format(json_run):
     assert b"<svg" in figures[0].read_bytes()[:2000]
 
 
+@pytest.mark.slow  # ~10 s: real processes or many figures
 def test_metrics_json_and_window(json_run):
     out, _ = json_run
     proc = phalanx_("metrics", str(out / "result.nc"), "--json", "--window", "0.1:0.4")
@@ -77,6 +78,7 @@ def test_default_window_of_a_short_run_is_its_second_half_said_in_the_title(json
     assert "nan" not in proc.stdout.lower()
 
 
+@pytest.mark.slow  # ~10 s: real processes or many figures
 def test_a_window_outside_the_run_is_bad_input(json_run):
     out, _ = json_run
     proc = phalanx_("metrics", str(out / "result.nc"), "--window", "10:20")
@@ -100,6 +102,7 @@ def test_every_table_shows_its_units(runner, json_run):
         assert unit in text, unit
 
 
+@pytest.mark.slow  # two compare runs
 def test_compare_json_and_units(runner, tmp_path):
     out = tmp_path / "cmp"
     proc = phalanx_("compare", "paper-sine", "--controllers", "secure,dsc-rbfn", "--out",

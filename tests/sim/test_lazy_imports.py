@@ -10,6 +10,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 SUITE_CACHE = Path(__file__).resolve().parents[1] / ".jax-cache"  # as tests/conftest.py
 
 RUN = """
@@ -65,11 +67,13 @@ def _python(code: str, *args: str, env: dict | None = None) -> str:
     return proc.stdout.strip().splitlines()[-1]
 
 
+@pytest.mark.slow  # a fresh process that simulates
 def test_a_run_imports_no_dask_zarr_or_matplotlib(tmp_path):
     env = {"PHALANX_CACHE_DIR": str(SUITE_CACHE), "EQX_ON_ERROR": "nan"}
     assert json.loads(_python(RUN, str(tmp_path / "result.nc"), env=env)) == []
 
 
+@pytest.mark.slow  # a fresh process that simulates
 def test_xarray_still_knows_dask_arrays_once_dask_is_imported(tmp_path):
     out = json.loads(_python(XARRAY, str(tmp_path)))
     assert out == {

@@ -31,6 +31,7 @@ def error_lines(res: subprocess.CompletedProcess) -> list[str]:
     return res.stderr.strip().splitlines()
 
 
+@pytest.mark.slow  # ~10 s: real processes or many figures
 def test_dry_run_prints_the_plan_and_writes_nothing(tmp_path):
     out = tmp_path / "new-store"
     res = phalanx("sweep", gains_file(tmp_path, samples=3), "--out", out, "--dry-run",
@@ -86,6 +87,7 @@ def test_every_problem_of_a_sweep_file_is_printed(tmp_path):
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.slow  # ~10 s: real processes or many figures
 def test_validate_recognises_a_sweep_file(tmp_path):
     """Needs the validate hook in cli/_commands.py (is_sweep_file / validate_sweep_file)."""
     good = gains_file(tmp_path)

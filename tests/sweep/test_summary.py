@@ -233,6 +233,7 @@ def test_histograms_have_units_and_few_readable_ticks(tmp_path):
     assert "mean 0.0023 m" in [t.get_text() for t in ax.get_legend().get_texts()]
 
 
+@pytest.mark.slow  # ~10 s: real processes or many figures
 def test_summary_figures_follow_the_options_and_plot_metrics_against_grid_axes(tmp_path):
     out, _ = make_store(tmp_path, samples=4)
     with matplotlib.rc_context({"svg.fonttype": "none"}):  # text as text, to search it
