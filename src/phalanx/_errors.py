@@ -28,9 +28,9 @@ class Problem:
     message: str
 
 
-class ScenarioError(PhalanxError):
-    """A scenario that cannot be used; `problems` lists every issue found, `source` names the
-    file (or bundled scenario) they are in."""
+class Problems(PhalanxError):
+    """Base of the errors that carry every problem of one file: `source` names it, `problems`
+    lists them, `render()` gives one `source: key.path: message` line per problem."""
 
     def __init__(self, source: str, problems: list[Problem]):
         self.source = source
@@ -42,6 +42,11 @@ class ScenarioError(PhalanxError):
             f"{self.source}: {p.path}: {p.message}" if p.path else f"{self.source}: {p.message}"
             for p in self.problems
         )
+
+
+class ScenarioError(Problems):
+    """A scenario that cannot be used; `problems` lists every issue found, `source` names the
+    file (or bundled scenario) they are in."""
 
 
 class SweepError(PhalanxError):

@@ -28,7 +28,7 @@ import pydantic
 import tomli_w
 from pydantic import Field, model_validator
 
-from .._errors import Problem, ScenarioError, SweepError
+from .._errors import Problem, Problems, ScenarioError, SweepError
 from ..scenario._load import (
     _split_path,
     apply_overrides,
@@ -41,21 +41,10 @@ from ..scenario._schema import Scenario
 from ..scenario._types import Angle, Finite, Positive, Strict
 
 
-class SweepFileError(SweepError):
+class SweepFileError(Problems, SweepError):
     """A sweep file that cannot be used (the file, its base scenario or a `--set` override):
     `problems` lists every issue found, `source` names the sweep file. The sweep counterpart
     of ScenarioError, with the same `render()`."""
-
-    def __init__(self, source: str, problems: list[Problem]):
-        self.source = source
-        self.problems = problems
-        super().__init__(self.render())
-
-    def render(self) -> str:
-        return "\n".join(
-            f"{self.source}: {p.path}: {p.message}" if p.path else f"{self.source}: {p.message}"
-            for p in self.problems
-        )
 
 
 # ----------------------------------------------------------------- distributions
