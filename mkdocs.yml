@@ -12,6 +12,8 @@ nav:
   - Scenario files: scenario-format.md
   - Results and metrics: results.md
   - Sweeps: sweeps.md
+  - When things go wrong: robustness.md
+  - Interactive reports: report.md
   - Equations to code: equations.md
   - Conventions: conventions.md
   - Findings: findings.md

@@ -61,8 +61,22 @@ def test_gif_has_the_expected_number_of_frames(tmp_path, every, frames):
         assert im.n_frames == frames
 
 
+def as_stored_result(ds: xr.Dataset) -> xr.Dataset:
+    """`ds` with every variable a result file must hold (NaN where the test has none) and
+    phalanx's provenance: what `phalanx animate` accepts as a result (io/_check.py)."""
+    from phalanx.io._variables import VARIABLES
+
+    out = ds.assign_coords(wheel=["right", "left"], channel=["linear", "angular"])
+    for var in VARIABLES:
+        if var.name not in out:
+            dims = ("time", *var.dims)
+            shape = tuple(out.sizes[d] for d in dims)
+            out[var.name] = (dims, np.full(shape, np.nan))
+    return out.assign_attrs(phalanx_version="test")
+
+
 def test_cli_animate(tmp_path, monkeypatch):
-    res = save(synthetic_result(), tmp_path / "result.nc")
+    res = save(as_stored_result(synthetic_result()), tmp_path / "result.nc")
     out = tmp_path / "formation.gif"
     runner = CliRunner()
     r = runner.invoke(app, ["animate", str(res), "--out", str(out), "--every", "3", "--fps", "5"])

@@ -168,3 +168,13 @@ def test_save_overwrites_an_existing_result(ds, tmp_path):
     path.write_bytes(b"old")
     save(ds, path, significant_bits=52)
     xr.testing.assert_identical(load(path), ds)
+
+
+def test_save_works_inside_a_dask_worker(tmp_path):
+    """xarray guards a write with a distributed lock when a client is the default; for the
+    in-memory file save builds, no scheduler knows that lock (it failed inside sweeps)."""
+    distributed = pytest.importorskip("distributed")
+    ds = xr.Dataset({"x": ("time", np.arange(3.0))}, coords={"time": np.arange(3.0)})
+    with distributed.Client(n_workers=1, threads_per_worker=1, dashboard_address=None) as client:
+        path = client.submit(phalanx.save, ds, tmp_path / "r.nc").result()
+    assert xr.open_dataset(path, engine="h5netcdf")["x"].values.tolist() == [0.0, 1.0, 2.0]

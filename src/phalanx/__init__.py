@@ -32,6 +32,7 @@ __all__ = [
     "Problem",
     "Replay",
     "ResultError",
+    "RunInterrupted",
     "Scenario",
     "ScenarioError",
     "Signal",
@@ -60,6 +61,7 @@ __all__ = [
     "register_plant",
     "register_signal",
     "replay",
+    "report",
     "run_sweep",
     "save",
     "signal_kinds",
@@ -83,6 +85,7 @@ _LAZY = {  # public name -> (private module, name there); imported on first use
     "Problem": ("._errors", "Problem"),
     "Replay": (".sweep._replay", "Replay"),
     "ResultError": ("._errors", "ResultError"),
+    "RunInterrupted": ("._errors", "RunInterrupted"),
     "Scenario": (".scenario._schema", "Scenario"),
     "ScenarioError": ("._errors", "ScenarioError"),
     "Signal": ("._signals", "Signal"),
@@ -111,6 +114,7 @@ _LAZY = {  # public name -> (private module, name there); imported on first use
     "register_plant": ("._plugins", "register_plant"),
     "register_signal": ("._plugins", "register_signal"),
     "replay": (".sweep._replay", "replay"),
+    "report": (".reports", "report"),
     "run_sweep": (".sweep._runner", "run_sweep"),
     "save": (".io._results", "save"),
     "signal_kinds": ("._plugins", "signal_kinds"),
@@ -146,6 +150,7 @@ if TYPE_CHECKING:
         PluginError,
         Problem,
         ResultError,
+        RunInterrupted,
         ScenarioError,
         SimulationError,
         StoreError,
@@ -166,6 +171,7 @@ if TYPE_CHECKING:
     from .io._animate import write_animation as animate
     from .io._results import open_result, save
     from .plants._base import Plant
+    from .reports import report
     from .scenario._build import BuiltScenario
     from .scenario._load import bundled_scenarios, load_scenario
     from .scenario._schema import Scenario

@@ -8,7 +8,7 @@ be used, 1 for a computation that failed (what was computed is kept).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 if TYPE_CHECKING:
     import xarray as xr
@@ -76,7 +76,7 @@ class PluginError(PhalanxError):
 
 class SimulationError(PhalanxError):
     """A run that stopped early: a guard tripped (leader-follower distance, speed, position,
-    a non-finite state), the solver failed, or the user interrupted it.
+    a non-finite state) or the solver failed. (Ctrl-C is RunInterrupted, a KeyboardInterrupt.)
 
     `dataset` holds every sample computed up to `time` (the result layout, status "failed");
     `robot` is the robot id it is attributed to (None: not attributable to one robot),
@@ -100,3 +100,20 @@ class SimulationError(PhalanxError):
         self.quantity = quantity
         self.time = time
         self.reason = reason
+
+
+class RunInterrupted(KeyboardInterrupt):
+    """Ctrl-C (SIGINT) during a run: a KeyboardInterrupt, so that whoever catches those (a
+    notebook, the command line) sees one, carrying what was computed before it.
+
+    `time` is the simulated time the run had reached; `trajectory` the samples of the chunks
+    completed before it (a `sim._simulate.Trajectory` with its failure "interrupted by the
+    user"), None if no chunk was (the program was still being traced or compiled); `dataset`
+    the same samples in the result layout where the caller had the scenario to make it (None
+    otherwise)."""
+
+    def __init__(self, time: float, trajectory: Any = None):
+        super().__init__(f"interrupted by the user at t = {time:g} s")
+        self.time = time
+        self.trajectory = trajectory
+        self.dataset: xr.Dataset | None = None

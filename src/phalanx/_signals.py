@@ -47,6 +47,11 @@ class Signal(eqx.Module):
         edges = [float(self.start), float(self.end), *self.breakpoints()]
         return np.array(sorted({e for e in edges if math.isfinite(e) and e > 0.0}))
 
+    def num_discontinuities(self, t_final: float) -> float:
+        """At most how many discontinuities lie in (0, t_final], known without listing them
+        (the pre-run cost estimate, sim/_cost.py, asks before any are listed)."""
+        return float(len(self.discontinuities()))
+
 
 class Constant(Signal):
     """value on [start, end)."""
@@ -155,10 +160,19 @@ class PulseTrain(Signal):
         return jnp.where(t < rise + self.width, self.amplitude, 0.0)
 
     def breakpoints(self):
+        """The rises and falls from the last rise before t = 0 on (earlier ones cannot be
+        crossed by a run), each computed as active_value does: start + period * k."""
         start, end = float(self.start), float(self.end)
         period, width = float(self.period), float(self.width)
-        rises = start + period * np.arange(math.ceil((end - start) / period))
+        first = max(0, math.floor(-start / period)) if start < 0.0 else 0
+        rises = start + period * np.arange(first, math.ceil((end - start) / period))
         return [*rises.tolist(), *(rises + width).tolist()]
+
+    def num_discontinuities(self, t_final: float) -> float:
+        low, high = max(float(self.start), 0.0), min(float(self.end), t_final)
+        if not high > low:
+            return 2.0
+        return 2.0 * math.ceil((high - low) / float(self.period)) + 4.0
 
 
 class MultiSine(Signal):

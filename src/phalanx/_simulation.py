@@ -2,8 +2,9 @@
 
     scenario --build--> BuiltScenario --integrate (sim/)--> Trajectory --to_dataset--> Dataset
 
-`simulate` raises SimulationError when the run stops early, carrying the Dataset of every
-sample computed up to then; `phalanx run` writes it and exits with code 1.
+`simulate` raises SimulationError when the run stops early (a guard, the solver), carrying the
+Dataset of every sample computed up to then; `phalanx run` writes it and exits with code 1.
+Ctrl-C raises RunInterrupted (a KeyboardInterrupt) carrying the same.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from typing import Any
 import xarray as xr
 
 from ._config import defer_dask_in_xarray, float64, require_float64
-from ._errors import Problem, ScenarioError, SimulationError
+from ._errors import Problem, RunInterrupted, ScenarioError, SimulationError
 from ._progress import Progress, run_bar
 from ._shapes import TimeLike, Times
 from .io._results import to_dataset
@@ -42,16 +43,23 @@ def simulate(model: Scenario | BuiltScenario, *, progress: Progress = False) -> 
 
     `progress=True` shows a bar on stderr; a function is called with the fraction done after
     each integration chunk instead. A run that stops early (a guard: leader-follower distance,
-    speed, position or a non-finite state; a solver failure; Ctrl-C) raises SimulationError
-    with the partial Dataset, the robot, the quantity and the time."""
+    speed, position or a non-finite state; a solver failure) raises SimulationError with the
+    partial Dataset, the robot, the quantity and the time; Ctrl-C raises RunInterrupted, a
+    KeyboardInterrupt whose `dataset` holds the chunks completed before it (None if none was:
+    the program was still being compiled)."""
     defer_dask_in_xarray()  # a run needs no dask: xarray need not import it (nor scipy with it)
     built = model if isinstance(model, BuiltScenario) else build(model)
     name = built.scenario.name
-    with run_bar(name, built.t_final, progress) as on_progress:
-        traj = integrate(
-            built.loop, built.y0, built.t_final, built.sample_rate, built.settings, built.guards,
-            on_progress=on_progress,
-        )  # fmt: skip
+    try:
+        with run_bar(name, built.t_final, progress) as on_progress:
+            traj = integrate(
+                built.loop, built.y0, built.t_final, built.sample_rate, built.settings,
+                built.guards, on_progress=on_progress,
+            )  # fmt: skip
+    except RunInterrupted as exc:
+        if exc.trajectory is not None:
+            exc.dataset = to_dataset(built, exc.trajectory)
+        raise
     ds = to_dataset(built, traj)
     failure = traj.failure
     if failure is not None:

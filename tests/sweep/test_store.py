@@ -107,3 +107,63 @@ def test_grid_coordinates_are_numbers_where_the_values_are():
     labels = grid_coordinate([{"kind": "secure"}, {"kind": "dsc-rbfn", "k1": 2}, [0.0, 1.0]])
     assert list(labels) == ["secure", '{ kind = "dsc-rbfn", k1 = 2 }', "[0.0, 1.0]"]
     assert list(grid_coordinate(["secure", "my-pd"])) == ["secure", "my-pd"]
+
+
+def test_the_manifest_lists_each_chunk_with_the_hash_of_its_files(tmp_path):
+    """A chunk is complete when the manifest lists it; every damage is named with its chunk."""
+    from phalanx.sweep import _manifest
+
+    out, _ = make_store(tmp_path, samples=3, chunks=[0, 3])
+    listed = _manifest.load(out)["chunks"]
+    assert set(listed) == {"0", "3"} and listed["3"]["runs"] == [5, 5]
+    assert listed["0"]["files"]["error/c/0/0/0"] is None  # all fill value: Zarr keeps no file
+    assert store.damage(out) == []
+    (out / "rms_e1" / "c" / "0" / "0" / "0" / "0").unlink()
+    (out / "run" / "c" / "0" / "0" / "0").write_bytes(b"garbage")
+    found = [str(d) for d in store.damage(out)]
+    assert found == [
+        "run/c/0/0/0 is damaged (its checksum differs from the manifest's)",
+        "chunk 0 (runs 0..1): rms_e1/c/0/0/0/0 is missing",
+    ]
+    with pytest.raises(StoreError, match=r"is damaged: run/c/0/0/0 .*\(and 1 more damaged"):
+        open_sweep(out)
+    store.forget_chunks(out, {0})
+    assert store.completed_chunks(out) == {3}
+
+
+def test_files_of_the_plan_are_remade_with_the_recorded_hash(tmp_path):
+    from phalanx.sweep._runner import _fixed_by_plan, layout_of
+
+    from ._synthetic import FOLLOWERS
+
+    out, plan = make_store(tmp_path, samples=2)
+    attrs = store.read_attrs(out)
+    layout = layout_of(plan, FOLLOWERS, tuple(plan.spec.metrics or ()))
+    for part in ("run/c/1/0/0", "draw/zarr.json"):
+        (out / part).write_bytes(b"{}")
+    parts = [d.part for d in store.damage(out)]
+    assert parts == ["draw/zarr.json", "run/c/1/0/0"]
+    store.repair_fixed(out, layout, attrs, *_fixed_by_plan(plan), parts)
+    assert store.damage(out) == []
+    assert list(open_sweep(out).run.values) == list(range(plan.n_runs))
+    edited = json.loads((out / "zarr.json").read_text())  # an attribute changed by hand
+    edited["attributes"]["name"] = "other"
+    (out / "zarr.json").write_text(json.dumps(edited))
+    with pytest.raises(StoreError, match=r"beyond repair: zarr\.json cannot be made again"):
+        store.repair_fixed(out, layout, store.read_attrs(out), *_fixed_by_plan(plan), ["zarr.json"])
+
+
+def test_an_interrupted_creation_is_created_again_but_a_lost_manifest_is_refused(tmp_path):
+    from phalanx.sweep._runner import _interrupted_creation
+
+    out, _ = make_store(tmp_path, samples=2, chunks=[])
+    (out / "manifest.json").unlink()
+    assert store.completed_chunks(out) == set()
+    assert _interrupted_creation(out)  # nothing computed: safe to start again
+    (tmp_path / "b").mkdir()
+    out, _ = make_store(tmp_path / "b", samples=2, chunks=[1])
+    (out / "manifest.json").unlink()
+    with pytest.raises(StoreError, match=r"manifest\.json is missing, so none of its computed"):
+        _interrupted_creation(out)
+    with pytest.raises(StoreError, match=r"manifest\.json is missing"):
+        open_sweep(out)

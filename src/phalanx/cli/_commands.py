@@ -9,6 +9,7 @@ quantity and time, and exits with code 1.
 
 from __future__ import annotations
 
+import signal
 import sys
 from pathlib import Path
 from typing import Annotated, Any, Literal, cast
@@ -20,6 +21,7 @@ set_process_defaults()  # before anything imports equinox or starts XLA
 import typer  # noqa: E402
 from rich.table import Table  # noqa: E402
 
+from ..io._interrupt import Interrupted, deferred, received  # noqa: E402
 from ._common import (  # noqa: E402
     EXIT_BAD_INPUT,
     EXIT_NUMERICAL_FAILURE,
@@ -27,9 +29,12 @@ from ._common import (  # noqa: E402
     err_console,
     fail,
     frame_records,
+    internal_error,
     metric_warnings,
+    on_interrupt,
     print_json,
     reports_errors,
+    said,
     table_text,
     writable_dir,
 )
@@ -121,6 +126,7 @@ TitlesOption = Annotated[
     ),
 ]
 
+RUN_FILES = ("result.nc", "scenario.toml")  # of a run folder, and of each run of a comparison
 # the run table: (column of px.metrics, header, format)
 RUN_COLUMNS = (
     ("leader", "leader", "{:d}"),
@@ -182,6 +188,29 @@ def _metrics_json(table) -> list[dict]:
     return frame_records(rows[["robot", *(c for c, _, _ in RUN_COLUMNS)]])
 
 
+def _open_result(path: Path):
+    """px.open_result, with the file's checks done before anything heavy is imported: a file
+    that is not a phalanx result is refused at once."""
+    from ..io._check import check_file
+
+    check_file(path)
+    from ..io._results import read_checked
+
+    return read_checked(path)
+
+
+def _stopped(ds) -> bool:
+    """Whether a run ended early because it was interrupted (then nothing but what it computed
+    is written); with no sample at all there is nothing to keep either."""
+    from ..io._interrupt import stopped_by_signal
+
+    if not stopped_by_signal(ds):
+        return False
+    if ds.sizes["time"] == 0:
+        raise Interrupted(received() or signal.SIGINT)  # the note already says what is kept
+    return True
+
+
 def _impulse(scenario_toml: str) -> bool:
     """Whether a run has pulse attacks (then Fig. 8 is drawn too)."""
     return 'kind = "pulses"' in scenario_toml
@@ -213,27 +242,69 @@ def run(
     json_: JsonOption = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
 ) -> None:
-    """Simulate a scenario; write result.nc, scenario.toml and figures to the output folder,
-    and print per-follower metrics (RMS and max |e1|, |e2| over the analysis window, peak
-    |tau|)."""
+    """Simulate a scenario; write result.nc, scenario.toml and figures to the output folder
+    (which switches from an earlier run to this one as a unit when all are written), and print
+    per-follower metrics (RMS and max |e1|, |e2| over the analysis window, peak |tau|)."""
     import phalanx as px
+
+    from ..io._atomic import write_text
+    from ..io._folder import OutputFolder, blocked
+    from ..io._results import interrupted_result
 
     scn = px.load_scenario(scenario, set=set_ or [])
     options = _figure_options(fmt, dpi, style, titles) if figures else None
     out = writable_dir(out)
-    px.enable_compilation_cache()
-    built = px.build(scn)
-    (out / "scenario.toml").write_text(built.scenario.to_toml())
-    failure = None
-    try:
-        ds = px.simulate(built, progress=not quiet)
-    except px.SimulationError as exc:
-        ds, failure = exc.dataset, exc
-    path = px.save(ds, out / "result.nc", significant_bits=52 if lossless else None)
-    written = [path, out / "scenario.toml"]
-    if options is not None:
-        written += px.plots.write_figures(
-            ds, out, impulse_panels=_impulse(ds.attrs["scenario"]), options=options
+    problem = blocked(out, ("result.nc", "scenario.toml"))
+    if problem is not None:
+        raise fail(problem)
+    with OutputFolder(out, "run") as unit:  # the folder switches to this run only when done
+        on_interrupt(f"the run did not finish; {unit.unchanged()}")
+        px.enable_compilation_cache()
+        built = px.build(scn)
+        write_text(unit.staging / "scenario.toml", built.scenario.to_toml())
+        failure = None
+        try:
+            ds = px.simulate(built, progress=not quiet)
+        except px.SimulationError as exc:
+            ds, failure = exc.dataset, exc
+        except KeyboardInterrupt as exc:  # the samples so far come with it (sim/_simulate.py)
+            partial = interrupted_result(exc, built)
+            if partial is None:
+                raise  # not one chunk done: the folder stays as it was (the note says so)
+            ds = partial
+        stopped = _stopped(ds)
+        figs, no_figures = [], stopped
+        try:
+            with deferred():  # a signal now waits for the result: then it is kept
+                px.save(ds, unit.staging / "result.nc", significant_bits=52 if lossless else None)
+            if options is not None and not stopped:
+                figs = px.plots.write_figures(
+                    ds, unit.staging, impulse_panels=_impulse(ds.attrs["scenario"]),
+                    options=options,
+                )  # fmt: skip
+        except KeyboardInterrupt:  # the result is complete: keep it, without figures
+            if options is not None:
+                for p in unit.staging.glob(f"fig*.{options.format}"):
+                    p.unlink()
+            figs, no_figures = [], True
+        status = "interrupted" if stopped else str(ds.attrs["status"])
+        note = "figures not written (interrupted)" if no_figures else ""
+        if stopped:
+            note = "interrupted while simulating: the samples up to then, no figures"
+        unit.commit(status=status, note=note)
+    on_interrupt(f"the run in {out} is complete")
+    path = out / "result.nc"
+    written = [path, out / "scenario.toml", *(out / p.name for p in figs)]
+    if stopped:
+        raise Interrupted(
+            received() or signal.SIGINT,
+            f"the samples up to t = {float(ds.time[-1]):g} s are in {path} (status failed, "
+            "interrupted); no figures",
+        )
+    if no_figures:
+        raise Interrupted(
+            received() or signal.SIGINT,
+            f"the run is complete in {out}, without figures (`phalanx plot {path}` draws them)",
         )
     table = _metrics(ds, window, shown=tuple(c for c, _, _ in RUN_COLUMNS))
     solver = {
@@ -373,11 +444,11 @@ def metrics(
     """Print the per-follower metrics of an existing result: the run table, then IAE/ITAE,
     settling times, ultimate bounds, effort, chattering and attack-bound estimates (formulas:
     docs/results.md, Metrics), with formation rows (mean, max over followers)."""
+    ds = _open_result(result)
     import phalanx as px
 
     from ..analysis._report import metrics_frame
 
-    ds = px.open_result(result)
     with metric_warnings():
         table = px.metrics(ds, window=window)
         df = metrics_frame({"result": ds}, window=window)  # its warnings are the same ones
@@ -418,11 +489,16 @@ def plot(
     """Redraw the figures of an existing result (never re-simulates)."""
     import phalanx as px
 
+    from ..io._folder import record
+
+    ds = _open_result(result)
     options = _figure_options(fmt, dpi, style, titles)
-    ds = px.open_result(result)
     out = writable_dir(out or result.parent)
+    on_interrupt(f"the figures written so far are in {out}, each complete")
     impulse = _impulse(ds.attrs.get("scenario", ""))
-    for p in px.plots.write_figures(ds, out, impulse_panels=impulse, options=options):
+    paths = px.plots.write_figures(ds, out, impulse_panels=impulse, options=options)
+    record(out, paths, source=result)  # into the run folder: part of that run from now on
+    for p in paths:
         console.print(f"wrote {p}", highlight=False)
 
 
@@ -470,8 +546,15 @@ def compare(
         raise fail("--controllers: a kind is listed twice")
     options = _figure_options(fmt, dpi, style, titles) if figures else None
     base = px.load_scenario(scenario, set=set_ or [])
+    from ..io._folder import blocked
+
     controller_plan(base, kinds)  # validate every run before writing or simulating any
     out = writable_dir(out)
+    names = ["metrics.csv", "report.md", *(f"{k}/{n}" for k in kinds for n in RUN_FILES)]
+    problem = blocked(out, names)
+    if problem is not None:
+        raise fail(problem)
+    on_interrupt(f"the comparison did not finish; {out} is unchanged")
     px.enable_compilation_cache()
     with metric_warnings(COMPACT_COLUMNS):
         result = px.compare(
@@ -527,8 +610,13 @@ def animate(
     holds every robot throughout. GIF via Pillow; MP4 needs ffmpeg."""
     import phalanx as px
 
+    from ..io._folder import record
+
+    ds = _open_result(result)
+    writable_dir(out.parent)
+    on_interrupt(f"{out} is unchanged" if out.exists() else "no animation was written")
     written = px.animate(
-        px.open_result(result),
+        ds,
         out,
         fps=fps,
         every=every,
@@ -537,6 +625,7 @@ def animate(
         labels=labels,
         progress=not quiet,
     )
+    record(out.parent, [written.path], source=result)
     console.print(f"wrote {written.path} ({written.frames} frames)", highlight=False)
 
 
@@ -549,8 +638,26 @@ def _register_sweep_commands() -> None:
 _register_sweep_commands()
 
 
+def _register_report_command() -> None:
+    from ._report import register
+
+    register(app)
+
+
+_register_report_command()
+
+
 def main() -> None:
-    app()
+    """The console script: the app, and the last guard for what escapes typer itself (each
+    command has its own, cli/_common.py: reports_errors)."""
+    try:
+        app()
+    except SystemExit as exc:
+        if exc.code == 128 + signal.SIGINT and not said.error:  # typer's silent exit 130
+            fail("interrupted by Ctrl-C (SIGINT) before the command started; nothing was done")
+        raise
+    except Exception as exc:
+        sys.exit(internal_error(exc))
 
 
 if __name__ == "__main__":

@@ -2,39 +2,64 @@
 
 An error phalanx raises on purpose (phalanx.PhalanxError) ends the command with its message on
 one line of stderr and its exit code: 2 for input that cannot be used, 1 for a computation that
-failed. Bad input never gives a traceback.
+failed or an output that could not be written. Bad input never gives a traceback.
+
+Every command runs inside `reports_errors`, the guard: Ctrl-C, SIGTERM and SIGHUP end it with
+one line saying what was kept and exit code 128 + the signal (130, 143, 129); any other
+exception that escapes is a defect of phalanx, reported as "internal error" on one line with
+the path of a log file that holds the traceback, exit code 70 (EX_SOFTWARE of sysexits.h).
+The robustness suite (tests/robustness/) asserts that none of its cases reaches it.
 """
 
 from __future__ import annotations
 
 import contextlib
+import datetime
+import errno
 import functools
+import os
+import signal
 import sys
 import tempfile
+import traceback
 import warnings
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import ParamSpec, TypeVar
 
+import click
 import typer
 from rich.console import Console
 from rich.markup import escape
 
 from .._errors import PhalanxError, ScenarioError, SweepError
+from ..io._interrupt import Interrupted, received, signals_as_interrupts
 
 console = Console(soft_wrap=True)
 err_console = Console(stderr=True, soft_wrap=True)
 
 EXIT_BAD_INPUT = 2
 EXIT_NUMERICAL_FAILURE = 1
+EXIT_INTERNAL_ERROR = 70  # sysexits.h EX_SOFTWARE: a defect, never bad input
+EXIT_BROKEN_PIPE = 128 + 13  # what a shell reports for a process killed by SIGPIPE
 
 P = ParamSpec("P")
 R = TypeVar("R")
 
 
+class _Said:
+    """Whether the command printed its error line (main() adds one where typer did not)."""
+
+    error = False
+
+
+said = _Said()
+
+
 def fail(message: str, code: int = EXIT_BAD_INPUT) -> typer.Exit:
     """Print `message` as one error line and return the Exit to raise."""
     err_console.print(f"[bold red]error:[/] {escape(message)}", highlight=False)
+    said.error = True
     return typer.Exit(code)
 
 
@@ -109,17 +134,107 @@ def frame_records(df) -> list[dict]:
     return [dict(zip(df.columns, row, strict=True)) for row in df.itertuples(index=False)]
 
 
+class _Kept:
+    """What an interrupt of the running command keeps, in words (set as the command goes)."""
+
+    text = ""
+
+
+_kept = _Kept()
+
+
+def on_interrupt(text: str) -> None:
+    """Say what an interrupt from now on leaves on disk (e.g. "runs/latest is unchanged")."""
+    _kept.text = text
+
+
 def reports_errors(command: Callable[P, R]) -> Callable[P, R]:
-    """A command whose PhalanxErrors end it with one line and the error's exit code."""
+    """The guard of a command (module docstring): PhalanxErrors end it with one line and the
+    error's exit code, signals with one line and 128 + the signal, anything else is reported
+    as an internal error (exit code 70)."""
 
     @functools.wraps(command)
     def wrapper(*args: P.args, **kwargs: P.kwargs) -> R:
+        on_interrupt("")
         try:
-            return command(*args, **kwargs)
+            with signals_as_interrupts():
+                result = command(*args, **kwargs)
+                if (signum := received()) is not None:  # Python swallowed it in a callback
+                    raise Interrupted(signum)
+                return result
         except PhalanxError as exc:
             raise fail(one_line(exc), exc.exit_code) from None
+        except (typer.Exit, typer.Abort, click.exceptions.Exit, click.ClickException, click.Abort):
+            raise  # typer's and click's own ways to end a command (Exit is a RuntimeError)
+        except KeyboardInterrupt as exc:
+            raise interrupted(exc) from None
+        except BrokenPipeError:
+            raise broken_pipe() from None
+        except OSError as exc:
+            if exc.errno in (errno.ENOSPC, errno.EDQUOT):  # a write phalanx did not wrap
+                where = f" writing {exc.filename}" if exc.filename else ""
+                raise fail(f"no space left on the device{where}", EXIT_NUMERICAL_FAILURE) from None
+            raise typer.Exit(internal_error(exc)) from None
+        except Exception as exc:
+            raise typer.Exit(internal_error(exc)) from None
 
     return wrapper
+
+
+def interrupted(exc: KeyboardInterrupt) -> typer.Exit:
+    """The line of a command stopped by Ctrl-C, SIGTERM or SIGHUP, and its exit code."""
+    signum = getattr(exc, "signum", None) or received() or signal.SIGINT
+    name = signal.Signals(signum).name
+    how = "Ctrl-C (SIGINT)" if signum == signal.SIGINT else name
+    kept = getattr(exc, "note", "") or _kept.text or "nothing was written"
+    return fail(f"interrupted by {how}; {kept}", 128 + signum)
+
+
+def broken_pipe() -> typer.Exit:
+    """Whoever read stdout went away (`phalanx metrics r.nc | head`): end quietly, and keep
+    Python from complaining when it flushes stdout at exit."""
+    with contextlib.suppress(OSError):
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    return typer.Exit(EXIT_BROKEN_PIPE)
+
+
+def log_dir() -> Path:
+    """Where internal-error logs go: $XDG_STATE_HOME/phalanx (default ~/.local/state)."""
+    state = os.environ.get("XDG_STATE_HOME") or os.path.join(
+        os.path.expanduser("~"), ".local", "state"
+    )
+    return Path(state) / "phalanx"
+
+
+def internal_error(exc: BaseException) -> int:
+    """Report an exception that escaped a command (a defect) on one line, its traceback in a
+    log file; returns the exit code (70)."""
+    from .. import __version__
+
+    stamp = datetime.datetime.now(datetime.UTC).strftime("%Y%m%dT%H%M%SZ")
+    text = "".join(
+        [
+            f"phalanx {__version__}, Python {sys.version.split()[0]}, {stamp}\n",
+            f"command: {' '.join(sys.argv)}\n\n",
+            *traceback.format_exception(exc),
+        ]
+    )
+    log = None
+    for folder in (log_dir(), Path(tempfile.gettempdir())):
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            candidate = folder / f"internal-error-{stamp}-{os.getpid()}.log"
+            candidate.write_text(text)
+        except OSError:
+            continue
+        log = candidate
+        break
+    message = " ".join(str(exc).split())
+    message = message if len(message) <= 300 else message[:297] + "..."
+    where = f"full traceback in {log}" if log else "the traceback could not be saved"
+    fail(f"internal error (a bug in phalanx): {type(exc).__name__}: {message}; {where}")
+    return EXIT_INTERNAL_ERROR
 
 
 def writable_dir(path: Path) -> Path:

@@ -4,7 +4,9 @@ summarize_sweep and replay); `register(app, command)` adds them to the typer app
 Bad input gives an error and exit code 2, never a traceback (a sweep file's problems are all
 listed, one per line, by `_common.one_line`); a sweep with failed runs still exits 0 (the
 failures are data, stored with their messages); chunks that could not be computed (a task that
-failed on every retry) give exit code 1 and are computed by `--resume`. Every table cell goes
+failed on every retry) give exit code 1 and are computed by `--resume`. Ctrl-C or SIGTERM
+stops a sweep with one line saying how many runs are complete and how to continue (the CLI's
+guard gives the exit code, 130 / 143). Every table cell goes
 through rich's `escape`: a unit such as `[m]` would otherwise be read as a markup tag and
 vanish.
 """
@@ -12,6 +14,7 @@ vanish.
 from __future__ import annotations
 
 import json
+import signal
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
@@ -75,10 +78,12 @@ def sweep(
     store, chunk by chunk; --resume continues after an interruption."""
     import phalanx as px
 
-    from ..sweep._runner import estimate_sweep
+    from ..sweep._runner import check_scheduler_address, estimate_sweep
 
     if not sweep_file.is_file():
         raise fail(f"{str(sweep_file)!r}: no such sweep file")
+    if scheduler is not None:
+        check_scheduler_address(scheduler)  # before the plan is loaded (seconds): a typo is quick
     try:
         plan = px.load_sweep(sweep_file, set=set_ or [])
         if dry_run:
@@ -89,9 +94,16 @@ def sweep(
             plan, out, resume=resume, scheduler=scheduler, workers=workers, progress=not quiet
         )
     except OSError as exc:
-        if scheduler is not None:
-            raise fail(f"cannot reach the dask scheduler {scheduler!r}: {exc}") from None
         raise fail(f"{str(out)!r}: {exc}") from None
+    except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM/SIGHUP as the CLI's guard raises them
+        from ..io._interrupt import Interrupted, received
+
+        # the guard (reports_errors) prints the line and exits with 128 + the signal; the
+        # signal is the one received, whatever became of the exception on its way here
+        signum = getattr(exc, "signum", None) or received() or signal.SIGINT
+        raise Interrupted(signum, _interrupt_note(sweep_file, out, set_ or [])) from None
+    for line in report.repaired:
+        err_console.print(f"warning: {line}", highlight=False, markup=False)
     console.print(
         f"{plan.spec.name}: {report.done_before + report.computed}/{report.n_runs} runs in "
         f"{out} ({report.computed} now, {report.failed} of them failed; "
@@ -106,6 +118,24 @@ def sweep(
             f"{len(report.task_errors)} chunk(s) could not be computed; run again with --resume",
             1,
         )
+
+
+def _interrupt_note(sweep_file: Path, out: Path, set_: list[str]) -> str:
+    """What an interrupted sweep kept: the complete runs (by the manifest) and how to go on."""
+    import shlex
+
+    from ..sweep import _store as store
+
+    sets = [a for s in set_ for a in ("--set", s)]
+    again = shlex.join(["phalanx", "sweep", str(sweep_file), "--out", str(out), *sets, "--resume"])
+    if not store.is_store(out):
+        return f"no store was written in {str(out)!r}"
+    try:
+        n_runs = store.read_attrs(out).get("n_runs", "?")
+        done = len(store.complete_runs(out))
+    except (store.StoreError, OSError):
+        return f"{str(out)!r} was not completely created; `{again}` starts it again"
+    return f"{done}/{n_runs} runs are complete in {str(out)!r}; `{again}` continues"
 
 
 def _duration(seconds: float) -> str:

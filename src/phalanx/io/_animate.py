@@ -30,6 +30,7 @@ from PIL import Image
 
 from .._errors import AnimationError
 from .._progress import Progress, run_bar
+from ._atomic import OutputError, atomic_file, atomic_path, reason
 
 ATTACK_VARS = ("attack_theta", "attack_v", "attack_w")
 MARGIN = 0.08  # of the larger extent, around every pose: room for bodies and id labels
@@ -221,16 +222,25 @@ def _gif(scene: Scene, frames: np.ndarray, path: Path, fps: int, step: Callable)
 
     it = images()
     first = next(it)
-    first.save(path, save_all=True, append_images=it, duration=int(1000 / fps), loop=0)
+    with atomic_file(path) as f:
+        first.save(f, format="GIF", save_all=True, append_images=it, duration=int(1000 / fps),
+                   loop=0)  # fmt: skip
 
 
 def _mp4(scene: Scene, frames: np.ndarray, path: Path, fps: int, step: Callable) -> None:
+    with atomic_path(path) as tmp:
+        _ffmpeg(scene, frames, tmp, fps, step, path)
+
+
+def _ffmpeg(
+    scene: Scene, frames: np.ndarray, path: Path, fps: int, step: Callable, name: Path
+) -> None:
     h, w = scene.draw(int(frames[0])).shape[:2]
     cmd = [
         animation.FFMpegWriter.bin_path(), "-y", "-loglevel", "error",
         "-f", "rawvideo", "-pix_fmt", "rgb24", "-s", f"{w}x{h}", "-r", str(fps), "-i", "pipe:",
         "-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2", "-c:v", "libx264", "-pix_fmt", "yuv420p",
-        str(path),
+        "-f", "mp4", str(path),
     ]  # fmt: skip
     with subprocess.Popen(cmd, stdin=subprocess.PIPE, stderr=subprocess.PIPE) as proc:
         assert proc.stdin is not None
@@ -244,7 +254,7 @@ def _mp4(scene: Scene, frames: np.ndarray, path: Path, fps: int, step: Callable)
             proc.stdin.close()
         err = proc.stderr.read().decode(errors="replace") if proc.stderr else ""
     if proc.returncode != 0:
-        raise AnimationError(f"{path}: ffmpeg failed ({proc.returncode}): {err.strip()}")
+        raise AnimationError(f"{name}: ffmpeg failed ({proc.returncode}): {err.strip()}")
 
 
 def _encoder(out: Path) -> Callable[[Scene, np.ndarray, Path, int, Callable], None]:
@@ -284,7 +294,12 @@ def write_animation(
         raise AnimationError("the result has no samples")
     scene = Scene(ds, poses(ds), trail, dpi, labels)
     frames = frame_indices(ds.sizes["time"], every)
-    out.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"cannot write {out}: {reason(exc)}; nothing was written") from None
+    if out.is_dir():
+        raise AnimationError(f"{out} is a folder; give the animation file's name (.gif, .mp4)")
     span = float(scene.p.t[-1] - scene.p.t[0])
     with run_bar(f"animate {out.name}", span, progress) as on_progress:
         on_progress(0.0)

@@ -156,11 +156,13 @@ def _size(
 
 
 def save_figure(fig: Figure, path: pathlib.Path, options: FigureOptions) -> None:
-    """Save `fig` as `options` say (inside `style_context`: the font types are read here)."""
-    with mpl.rc_context({"svg.hashsalt": "phalanx"}):  # SVG element ids from content, not uuid
-        fig.savefig(
-            path, dpi=options.dpi, format=options.format, metadata=_METADATA[options.format]
-        )
+    """Save `fig` as `options` say (inside `style_context`: the font types are read here),
+    atomically (io/_atomic.py: a full disk or a kill never leaves half a figure)."""
+    from ._atomic import atomic_file
+
+    with mpl.rc_context({"svg.hashsalt": "phalanx"}), atomic_file(path) as f:
+        # SVG element ids from content, not uuid
+        fig.savefig(f, dpi=options.dpi, format=options.format, metadata=_METADATA[options.format])
 
 
 SNAPSHOT_EVERY = 20.0  # s, spacing of the pose snapshots in Fig. 3

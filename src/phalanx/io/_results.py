@@ -12,23 +12,28 @@ CF section 8.4), unless `save(..., significant_bits=52)` keeps every bit.
 
 from __future__ import annotations
 
+import contextlib
 import datetime
 import os
 import subprocess
+import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import xarray as xr
 
 from .. import __version__
-from .._disturbances import WHEELS
 from .._errors import ResultError
-from ..network._attacks import FIELDS
-from ..scenario._build import BuiltScenario
-from ..scenario._load import scenario_to_toml
-from ..sim._simulate import Trajectory
+from ._atomic import write_bytes
+from ._check import check_file
+from ._folder import forget
 from ._quantize import MANTISSA_BITS, bitround, bits_for_tolerance
 from ._variables import VARIABLES, field_of
+
+if TYPE_CHECKING:  # reading a result needs neither JAX nor the engine: imported where used
+    from ..scenario._build import BuiltScenario
+    from ..sim._simulate import Trajectory
 
 CHANNELS = ("linear", "angular")
 CONVENTIONS = "CF-1.8"  # the newest version the CF checker knows; quantization is from CF-1.11
@@ -65,6 +70,10 @@ def git_commit() -> str:
 
 def to_dataset(built: BuiltScenario, traj: Trajectory) -> xr.Dataset:
     """The Result of a run as a labelled Dataset (see docs/results.md)."""
+    from .._disturbances import WHEELS
+    from ..network._attacks import FIELDS
+    from ..scenario._load import scenario_to_toml
+
     rec, loop = traj.record, built.loop
     n_t, n = traj.ts.shape[0], loop.n_robots
     fol = np.array(loop.followers)
@@ -174,9 +183,23 @@ def _compressed(ds: xr.Dataset, significant_bits: int) -> tuple[xr.Dataset, dict
     return out, encoding
 
 
+def _local_write_lock() -> contextlib.AbstractContextManager[object]:
+    """While a dask.distributed client is the default, xarray guards a write with a
+    distributed lock named after the target, which for an in-memory file no scheduler knows
+    ("Semaphore or Lock ... not known"); the synchronous scheduler keeps the lock local."""
+    if "distributed" not in sys.modules:  # no client can exist; do not import dask
+        return contextlib.nullcontext()
+    import dask
+
+    return dask.config.set(scheduler="synchronous")
+
+
 def save(ds: xr.Dataset, path: str | os.PathLike, *, significant_bits: int | None = None) -> Path:
-    """Write NetCDF-4 (via h5netcdf), zlib-compressed: first to a temporary name, then renamed
-    into place.
+    """Write NetCDF-4 (via h5netcdf), zlib-compressed and atomically: the file is built in
+    memory, written to a temporary name beside `path`, fsynced and renamed (io/_atomic.py), so
+    a full disk or a kill leaves an earlier file at `path` intact (OutputError, exit code 1).
+    Built in memory because HDF5 does not survive a full disk under it (it has crashed the
+    process); it costs one more copy of the compressed file in memory.
 
     `significant_bits`: mantissa bits kept per float (1..52; 52 stores every bit). The default
     keeps seven bits more than the run's solver tolerance resolves (rtol = 1e-6: 27 bits, a
@@ -190,10 +213,14 @@ def save(ds: xr.Dataset, path: str | os.PathLike, *, significant_bits: int | Non
     if not 1 <= significant_bits <= MANTISSA_BITS:
         raise ResultError(f"significant_bits must be in 1..{MANTISSA_BITS}, got {significant_bits}")
     stored, encoding = _compressed(ds, significant_bits)
-    tmp = path.with_name(path.name + ".partial")
-    stored.to_netcdf(tmp, engine="h5netcdf", encoding=encoding)
-    tmp.replace(path)
-    return path
+    try:
+        with _local_write_lock():
+            data = stored.to_netcdf(engine="h5netcdf", encoding=encoding)
+    except ValueError as exc:  # e.g. text NetCDF cannot hold (an embedded NUL)
+        raise ResultError(f"{path}: the result cannot be stored as NetCDF: {exc}") from None
+    assert data is not None  # in memory: to_netcdf returns the bytes
+    forget(path)  # a run folder's manifest no longer vouches for the file at `path`
+    return write_bytes(path, data)
 
 
 def load(path: str | os.PathLike) -> xr.Dataset:
@@ -210,22 +237,59 @@ def load(path: str | os.PathLike) -> xr.Dataset:
     return ds
 
 
-# what every reader of a result needs (docs/results.md); checked by open_result
-REQUIRED = ("x", "y", "theta", "leader")
-
-
 def open_result(path: str | os.PathLike) -> xr.Dataset:
     """A result written by `save` or `phalanx run`, read into memory (the file is closed).
-    Raises ResultError if the file is missing, unreadable or not a phalanx result."""
+
+    Raises ResultError (exit code 2) naming what is wrong if the file is missing, a folder,
+    not a NetCDF-4 file, not written by phalanx, lacks a variable, a dimension or every time
+    sample or follower, cannot be read, or is not the file its output folder's manifest lists
+    (io/_folder.py: a half-replaced or interrupted folder, a file changed since)."""
     path = Path(path)
-    if not path.is_file():
-        raise ResultError(f"{str(path)!r}: no such result file")
+    check_file(path)
+    return read_checked(path)
+
+
+def read_checked(path: Path) -> xr.Dataset:
+    """The result at `path`, which `check_file` accepted: its data read and checked."""
+    name = repr(str(path))
     try:
         ds = load(path)
-    except (OSError, ValueError) as exc:
-        raise ResultError(f"{str(path)!r} is not a phalanx result (NetCDF): {exc}") from None
-    missing = [v for v in REQUIRED if v not in ds.variables]
-    if missing or "time" not in ds.dims:
-        what = ", ".join(missing) if missing else "time axis"
-        raise ResultError(f"{str(path)!r} is not a phalanx result: it has no {what}")
+    except Exception as exc:  # a damaged file fails in many ways inside HDF5
+        raise ResultError(
+            f"{name} is not a phalanx result: its data cannot be read "
+            f"({type(exc).__name__}: {' '.join(str(exc).split())[:200]})"
+        ) from None
+    _check_values(ds, name)
     return ds
+
+
+def _check_values(ds: xr.Dataset, name: str) -> None:
+    """What the metadata cannot show: followers and leaders that exist, times in order."""
+    leader = np.asarray(ds["leader"].values)
+    robots = set(np.asarray(ds["robot"].values).tolist())
+    if leader.dtype.kind not in "iu" or not (leader >= 0).any() or not (leader < 0).any():
+        raise ResultError(
+            f"{name} is not a usable phalanx result: its leader variable names no follower "
+            "or no root leader (-1)"
+        )
+    unknown = sorted(set(leader[leader >= 0].tolist()) - robots)
+    if unknown:
+        raise ResultError(
+            f"{name} is not a phalanx result: leader names robot(s) {unknown} it does not hold"
+        )
+    t = np.asarray(ds["time"].values, dtype=float)
+    if not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
+        raise ResultError(f"{name} is not a phalanx result: its times are not increasing")
+
+
+def interrupted_result(exc: BaseException, built: BuiltScenario) -> xr.Dataset | None:
+    """The samples an interrupted run computed (status "failed", "interrupted by the user"),
+    from the KeyboardInterrupt the simulator raised (its `dataset`, or its `trajectory`);
+    None if no chunk was finished."""
+    ds = getattr(exc, "dataset", None)
+    if ds is not None:
+        return ds
+    traj = getattr(exc, "trajectory", None)
+    if traj is None or len(traj.ts) == 0:
+        return None
+    return to_dataset(built, traj)

@@ -6,6 +6,8 @@ a scenario file.
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import NamedTuple, TypeVar
 
@@ -15,10 +17,12 @@ import numpy as np
 
 from .. import _registry
 from .._disturbances import WHEELS, Disturbances, WheelDisturbance
+from .._errors import Problem, ScenarioError
 from .._signals import Signal, SignalSum, SmoothStep
 from ..formation._reference import FormationReference, ReferenceChange
 from ..network._attacks import FIELDS, LinkAttack, NetworkAttacks
 from ..robots._leader import VelocityProfile
+from ..sim import _cost
 from ..sim._closed_loop import (
     ClosedLoop,
     ControllerGroup,
@@ -26,7 +30,7 @@ from ..sim._closed_loop import (
     PlantGroup,
     initial_fleet_state,
 )
-from ..sim._simulate import Guards, SolverSettings
+from ..sim._simulate import Guards, SolverSettings, segment_splits
 from ._kinds import SignalTable
 from ._load import resolve
 from ._schema import RobotParamsSpec, Scenario
@@ -223,8 +227,17 @@ def _disturbances(scn: Scenario, fleet: _Fleet, plants: tuple[PlantGroup, ...]) 
 
 
 def build(scn: Scenario) -> BuiltScenario:
-    """The engine objects of `resolve(scn)`: BuiltScenario.scenario is the resolved scenario."""
-    scn = resolve(scn)
+    """The engine objects of `resolve(scn)`: BuiltScenario.scenario is the resolved scenario.
+    Raises ScenarioError if the run cannot finish on this machine (sim/_cost.py), naming the
+    key that asks for too much and the estimate."""
+    drawn = resolve(scn)
+    built = _build(drawn)
+    check_cost(built, scn)
+    return built
+
+
+def _build(scn: Scenario) -> BuiltScenario:
+    """The engine objects of a resolved scenario."""
     fleet = _fleet(scn)
     robots = [scn.robots[k] for k in fleet.followers]
     plants = _plant_groups(scn, robots)
@@ -263,3 +276,99 @@ def build(scn: Scenario) -> BuiltScenario:
             min_distance=sim.min_distance, max_speed=sim.max_speed, max_position=sim.max_position
         ),
     )
+
+
+# ------------------------------------------------------------------------ what a run costs
+def _signal_specs(scn: Scenario) -> Iterator[tuple[str, SignalTable]]:
+    """(key path, spec) of every signal of the scenario."""
+    for name in ("v", "omega"):
+        for i, spec in enumerate(getattr(scn.leader, name)):
+            yield f"leader.{name}[{i}]", spec
+    for group in ("attacks", "disturbances"):
+        for i, entry in enumerate(getattr(scn, group)):
+            yield f"{group}[{i}].signal", entry.signal
+
+
+def _active_span(spec: SignalTable, t_final: float) -> float:
+    return max(0.0, min(spec.end, t_final) - max(spec.start, 0.0))
+
+
+def _oscillation(spec: SignalTable, given: SignalTable | None) -> tuple[str, float] | None:
+    """(key suffix, highest frequency [Hz]) of a sinusoidal signal with a nonzero amplitude;
+    a drawn `random` signal is named by its `cutoff`."""
+    if given is not None and given.kind == "random":
+        return ".cutoff", float(getattr(given, "cutoff", 0.0))
+    if spec.kind in ("sine", "cosine") and getattr(spec, "amplitude", 0.0) != 0.0:
+        key = ".frequency" if getattr(spec, "frequency", None) is not None else ".angular_frequency"
+        return key, float(spec.hz)  # type: ignore[attr-defined]
+    if spec.kind == "multisine":
+        live = [f for f, a in zip(spec.frequencies, spec.amplitudes, strict=True) if a != 0.0]  # type: ignore[attr-defined]
+        return ".frequencies", max(live, default=0.0)
+    return None
+
+
+def run_demand(built: BuiltScenario, given: Scenario | None = None) -> _cost.Demand:
+    """What the built run asks for, with the key of each part (`given`: the scenario before
+    its random signals were drawn, to name their keys)."""
+    scn, t_final = built.scenario, built.t_final
+    before = dict(_signal_specs(given)) if given is not None else {}
+    jumps: list[tuple[str, float]] = []
+    scales: list[_cost.TimeScale] = []
+    for key, spec in _signal_specs(scn):
+        count = build_signal(spec, t_final).num_discontinuities(t_final)
+        jumps.append((f"{key}.period" if spec.kind == "pulse_train" else key, count))
+        wave = _oscillation(spec, before.get(key))
+        span = _active_span(spec, t_final)
+        if wave is not None and wave[1] > 0.0 and span > 0.0:
+            scales.append(
+                _cost.TimeScale(key + wave[0], 0.5 / wave[1], span, f"a {wave[1]:g} Hz oscillation")
+            )
+    jumps.append(("formation", float(len(built.loop.reference.discontinuities()))))
+    stability = _cost.STABILITY.get(scn.sim.solver, 4.0)
+    for k, robot in enumerate(scn.robots):
+        if robot.id == scn.leader.robot:
+            continue
+        taus = getattr(scn.controller_for(robot.id), "filter_time", None)
+        if taus:
+            own = "filter_time" in robot.controller
+            key = f"robots[{k}].controller.filter_time" if own else "controller.filter_time"
+            tau = min(taus)
+            what = f"the filter time constant {tau:g} s"
+            scales.append(_cost.TimeScale(key, stability * tau, t_final, what))
+    state = sum(int(np.size(leaf)) for leaf in jax.tree.leaves(built.y0))
+    return _cost.Demand(
+        t_final=t_final,
+        sample_rate=built.sample_rate,
+        n_robots=built.loop.n_robots,
+        n_followers=len(built.loop.followers),
+        state_floats=state,
+        solver=built.settings.method,
+        dt=built.settings.dt,
+        max_steps=built.settings.max_steps,
+        segment=built.settings.segment,
+        jumps=tuple(jumps),
+        time_scales=tuple(scales),
+    )
+
+
+def check_cost(built: BuiltScenario, given: Scenario | None = None) -> _cost.RunCost:
+    """The run's cost estimate; ScenarioError if this machine cannot afford it. The chunk plan
+    (the longest chunk, for the steps one chunk needs) is looked at only once the counts fit."""
+    demand = run_demand(built, given)
+    problems = _cost.problems(demand)
+    if not problems:
+        demand = dataclasses.replace(demand, longest_chunk=_longest_chunk(built))
+        problems = _cost.problems(demand)
+    if problems:
+        raise ScenarioError(built.scenario._source, [Problem(k, m) for k, m in problems])
+    return _cost.estimate(demand)
+
+
+def _longest_chunk(built: BuiltScenario) -> float:
+    """The longest interval between chunk boundaries (discontinuities, segment ends)."""
+    t_final = built.t_final
+    jumps = built.loop.discontinuities()
+    inner = jumps[(jumps > 0.0) & (jumps < t_final)]
+    splits = segment_splits(t_final, built.settings.segment)
+    edges = np.unique(np.concatenate([[0.0, t_final], inner, splits]))
+    return float(np.max(np.diff(edges))) if len(edges) > 1 else t_final

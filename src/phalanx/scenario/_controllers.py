@@ -24,7 +24,20 @@ from ..control.baselines._kinematic import KinematicController, KinematicGains
 from ..control.baselines._sliding_mode import SlidingModeController, SlidingModeGains
 from ..robots._dynamics import PAPER_ROBOT, RobotParams
 from ._kinds import ControllerTable, KindTable
-from ._types import Finite, NonNegative, Positive, Strict
+from ._types import (
+    Damping,
+    Duration,
+    Finite,
+    Gain,
+    GainOrZero,
+    Inertia,
+    InertiaOrZero,
+    Length,
+    LengthOrZero,
+    Mass,
+    Speed,
+    Strict,
+)
 
 
 def leaf(value) -> Array:
@@ -47,7 +60,7 @@ class RBFSpec(Strict):
     centres: list[Annotated[list[Finite], Field(min_length=6, max_length=6)]] | None = Field(
         default=None, min_length=1
     )
-    width: Positive = 2.0
+    width: Gain = 2.0
 
     def build(self) -> LatticeBasis | CentreBasis:
         if self.centres:
@@ -55,27 +68,27 @@ class RBFSpec(Strict):
         return LatticeBasis(levels=leaf(self.levels), width=leaf(self.width), dim=6)
 
 
-Pair = Annotated[list[Positive], Field(min_length=2, max_length=2)]
+Pair = Annotated[list[Duration], Field(min_length=2, max_length=2)]
 
 
 class SecureSpec(ControllerTable):
     """The paper's secure controller, eqs. (7)-(24); defaults are the gains of Section 4."""
 
     kind: Literal["secure"] = "secure"
-    k1: Positive = 5.0
-    k2: Positive = 5.0
-    k3: Positive = 5.0
-    k4: Positive = 5.0
-    gamma_v: Positive = 5.0
-    gamma_w: Positive = 5.0
-    gamma_1: Positive = 5.0
-    gamma_2: Positive = 5.0
-    sigma_1: Positive = 0.002
-    sigma_2: Positive = 0.002
-    sigma_3: Positive = 0.002
-    sigma_4: Positive = 0.002
+    k1: Gain = 5.0
+    k2: Gain = 5.0
+    k3: Gain = 5.0
+    k4: Gain = 5.0
+    gamma_v: Gain = 5.0
+    gamma_w: Gain = 5.0
+    gamma_1: Gain = 5.0
+    gamma_2: Gain = 5.0
+    sigma_1: Gain = 0.002
+    sigma_2: Gain = 0.002
+    sigma_3: Gain = 0.002
+    sigma_4: Gain = 0.002
     filter_time: Pair = Field(default_factory=lambda: [0.01, 0.01])
-    eps: Positive = 0.5
+    eps: Gain = 0.5
     attack_compensation: bool = True
     rbf: RBFSpec = Field(default_factory=RBFSpec)
 
@@ -106,16 +119,16 @@ class NominalModelSpec(Strict):
     """The model of eq. (3) a baseline computes torque with: the paper's parameter set
     (its reference [30]) by default, whatever the plant's `robot_params` are. SI units."""
 
-    R: Positive = PAPER_ROBOT["R"]
-    r: Positive = PAPER_ROBOT["r"]
-    c: NonNegative = PAPER_ROBOT["c"]
-    m_b: Positive = PAPER_ROBOT["m_b"]
-    m_w: Positive = PAPER_ROBOT["m_w"]
-    J_c: Positive = PAPER_ROBOT["J_c"]
-    J_w: Positive = PAPER_ROBOT["J_w"]
-    J_m: NonNegative = PAPER_ROBOT["J_m"]
-    d1: NonNegative = PAPER_ROBOT["d1"]
-    d2: NonNegative = PAPER_ROBOT["d2"]
+    R: Length = PAPER_ROBOT["R"]
+    r: Length = PAPER_ROBOT["r"]
+    c: LengthOrZero = PAPER_ROBOT["c"]
+    m_b: Mass = PAPER_ROBOT["m_b"]
+    m_w: Mass = PAPER_ROBOT["m_w"]
+    J_c: Inertia = PAPER_ROBOT["J_c"]
+    J_w: Inertia = PAPER_ROBOT["J_w"]
+    J_m: InertiaOrZero = PAPER_ROBOT["J_m"]
+    d1: Damping = PAPER_ROBOT["d1"]
+    d2: Damping = PAPER_ROBOT["d2"]
 
     def build(self) -> NominalModel:
         return NominalModel(RobotParams(**{k: leaf(getattr(self, k)) for k in PAPER_ROBOT}))
@@ -134,12 +147,12 @@ class KinematicSpec(ControllerTable):
     first 2 s of paper-sine; without saturation the l/d = 10 gain of omega_ref diverges)."""
 
     kind: Literal["kinematic"] = "kinematic"
-    k1: Positive = 5.0
-    k2: Positive = 5.0
-    k_v: Positive = 20.0
+    k1: Gain = 5.0
+    k2: Gain = 5.0
+    k_v: Gain = 20.0
     filter_time: Pair = Field(default_factory=lambda: [0.01, 0.01])
-    v_max: Positive = 2.0
-    w_max: Positive = 4.0
+    v_max: Speed = 2.0
+    w_max: Speed = 4.0
     nominal: NominalModelSpec = Field(default_factory=NominalModelSpec)
 
 
@@ -160,12 +173,12 @@ class ExactModelSpec(ControllerTable):
     oracle). Gains as `kinematic`, for a like-for-like comparison."""
 
     kind: Literal["exact-model"] = "exact-model"
-    k1: Positive = 5.0
-    k2: Positive = 5.0
-    k_v: Positive = 20.0
+    k1: Gain = 5.0
+    k2: Gain = 5.0
+    k_v: Gain = 20.0
     filter_time: Pair = Field(default_factory=lambda: [0.01, 0.01])
-    v_max: Positive = 2.0
-    w_max: Positive = 4.0
+    v_max: Speed = 2.0
+    w_max: Speed = 4.0
 
 
 def build_exact_model(spec: ExactModelSpec) -> FollowerController:
@@ -186,19 +199,19 @@ class SlidingModeSpec(ControllerTable):
     the paper's disturbance ((0.7 + 1.2)/2 = 0.95 N m); phi_s = 0.05 (m/s, rad/s)."""
 
     kind: Literal["sliding-mode"] = "sliding-mode"
-    k1: Positive = 5.0
-    k2: Positive = 5.0
-    rho_v: NonNegative = 1.0
-    rho_w: NonNegative = 1.0
-    phi_e: Positive = 0.1
-    lam: Positive = 20.0
-    rho_tau: Annotated[list[NonNegative], Field(min_length=2, max_length=2)] = Field(
+    k1: Gain = 5.0
+    k2: Gain = 5.0
+    rho_v: GainOrZero = 1.0
+    rho_w: GainOrZero = 1.0
+    phi_e: Gain = 0.1
+    lam: Gain = 20.0
+    rho_tau: Annotated[list[GainOrZero], Field(min_length=2, max_length=2)] = Field(
         default_factory=lambda: [2.0, 2.0]
     )
-    phi_s: Positive = 0.05
+    phi_s: Gain = 0.05
     filter_time: Pair = Field(default_factory=lambda: [0.01, 0.01])
-    v_max: Positive = 2.0
-    w_max: Positive = 4.0
+    v_max: Speed = 2.0
+    w_max: Speed = 4.0
     nominal: NominalModelSpec = Field(default_factory=NominalModelSpec)
 
 

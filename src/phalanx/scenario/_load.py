@@ -102,10 +102,90 @@ def parse_override(text: str) -> tuple[str, object]:
     key, value = (s.strip() for s in text.split("=", 1))
     _split_path(key)
     try:
-        parsed = tomllib.loads(f"v = {value}")["v"]
+        parsed = parse_toml(f"v = {value}")["v"]
     except tomllib.TOMLDecodeError:
         parsed = value
+    except UnreadableToml as exc:
+        raise ValueError(f"--set {key}: {exc}") from None
     return key, parsed
+
+
+MAX_DEPTH = 64  # arrays and tables inside each other; the schema's deepest key needs 7
+
+
+TOO_DEEP = f"arrays or tables are nested more than {MAX_DEPTH} levels deep"
+
+
+class UnreadableToml(ValueError):
+    """TOML that tomllib reads but phalanx refuses, or that makes tomllib fail otherwise than
+    with a TOMLDecodeError."""
+
+
+def parse_toml(text: str) -> dict:
+    """tomllib.loads, with nesting beyond MAX_DEPTH refused (tomllib recurses per level and
+    would raise RecursionError near Python's limit) and an integer of more digits than Python
+    converts (a plain ValueError of tomllib) said as such."""
+    try:
+        data = tomllib.loads(text)
+    except RecursionError:
+        raise UnreadableToml(TOO_DEEP) from None
+    except tomllib.TOMLDecodeError:
+        raise
+    except ValueError as exc:  # "Exceeds the limit (4300 digits) for integer string conversion"
+        reason = str(exc).split(";")[0]  # not Python's advice on sys.set_int_max_str_digits
+        raise UnreadableToml(f"holds a number that cannot be read: {reason}") from None
+    if nesting_depth(data) > MAX_DEPTH:
+        raise UnreadableToml(TOO_DEEP)
+    return data
+
+
+def nesting_depth(data: object) -> int:
+    """How deep lists and dicts are nested in `data` (iterative: no recursion limit)."""
+    deepest, stack = 0, [(data, 0)]
+    while stack:
+        node, depth = stack.pop()
+        if isinstance(node, dict | list | tuple):
+            depth += 1
+            deepest = max(deepest, depth)
+            if depth <= MAX_DEPTH:  # deeper is refused anyway: stop looking
+                stack.extend(
+                    (v, depth) for v in (node.values() if isinstance(node, dict) else node)
+                )
+    return deepest
+
+
+def text_problems(data: object) -> list[Problem]:
+    """Strings the result file cannot hold: an embedded NUL (NetCDF/HDF5 strings end at it) or
+    a lone surrogate (no UTF-8 encoding), in any key or value, with the key path."""
+    problems, stack = [], [(data, "")]
+    while stack:
+        node, path = stack.pop()
+        if isinstance(node, dict):
+            for k, v in node.items():
+                key = f"{path}.{k}" if path else str(k)
+                bad = _bad_text(k) if isinstance(k, str) else None
+                if bad:
+                    problems.append(Problem(path, f"the key {k!r} {bad}"))
+                else:
+                    stack.append((v, key))
+        elif isinstance(node, list | tuple):
+            stack.extend((v, f"{path}[{i}]") for i, v in enumerate(node))
+        elif isinstance(node, str):
+            bad = _bad_text(node)
+            if bad:
+                problems.append(Problem(path, bad))
+    return sorted(problems, key=lambda p: p.path)
+
+
+def _bad_text(text: str) -> str | None:
+    if "\x00" in text:
+        return "contains a NUL character (\\x00), which a result file cannot hold"
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError as exc:
+        char = text[exc.start]
+        return f"contains {char!r}, a lone surrogate: not Unicode text a result file can hold"
+    return None
 
 
 def apply_overrides(data: dict, overrides: list[tuple[str, object]]) -> dict:
@@ -162,13 +242,18 @@ def load_scenario(source: str | os.PathLike | Mapping[str, Any], set: Overrides 
     (`["sim.t_final=20"]`, the value read as TOML). Raises ScenarioError listing every
     problem with its file and key path."""
     if isinstance(source, Mapping):
-        name, data = str(source.get("name", "<scenario>")), copy.deepcopy(dict(source))
+        name = str(source.get("name", "<scenario>"))
+        if nesting_depth(source) > MAX_DEPTH:
+            raise ScenarioError(name, [Problem("", TOO_DEEP)])
+        data = copy.deepcopy(dict(source))
     else:
         name, text = resolve_source(os.fspath(source))
         try:
-            data = tomllib.loads(text)
+            data = parse_toml(text)
         except tomllib.TOMLDecodeError as exc:
             raise ScenarioError(name, [Problem("", f"is not valid TOML: {exc}")]) from None
+        except UnreadableToml as exc:
+            raise ScenarioError(name, [Problem("", str(exc))]) from None
     if not data:
         raise ScenarioError(name, [Problem("", "is empty")])
     return validate_scenario(with_overrides(data, set, name), name)
@@ -191,6 +276,11 @@ def with_overrides(data: dict, overrides: Overrides, source: str) -> dict:
 
 def validate_scenario(data: dict, source: str = "<scenario>") -> Scenario:
     """The Scenario of `data` (the file's tables); `source` names it in errors and is kept."""
+    if nesting_depth(data) > MAX_DEPTH:
+        raise ScenarioError(source, [Problem("", TOO_DEEP)])
+    text = text_problems(data)
+    if text:
+        raise ScenarioError(source, text)
     try:
         scn = Scenario.model_validate(data)
     except pydantic.ValidationError as exc:

@@ -13,7 +13,7 @@ from ..plants._kinematic import KinematicUnicycle
 from ..plants._torque import TorqueUnicycle
 from ..robots._dynamics import RobotParams
 from ._kinds import PlantTable
-from ._types import Positive
+from ._types import Speed
 
 
 class TorquePlantSpec(PlantTable):
@@ -31,8 +31,8 @@ class KinematicPlantSpec(PlantTable):
     kinematic baseline's command (scenario/_controllers.py)."""
 
     kind: Literal["kinematic"] = "kinematic"
-    v_max: Positive = 2.0
-    w_max: Positive = 4.0
+    v_max: Speed = 2.0
+    w_max: Speed = 4.0
 
 
 def build_torque(spec: TorquePlantSpec, body) -> TorqueUnicycle:

@@ -33,6 +33,13 @@ def _format_loc(loc: tuple) -> str:
     return out
 
 
+def shortened(text: str, limit: int = 60) -> str:
+    """`text` cut to about `limit` characters (a 400-digit integer is not read, it is seen)."""
+    if len(text) <= limit:
+        return text
+    return f"{text[: limit // 2]}...{text[-limit // 4 :]} ({len(text)} characters)"
+
+
 def did_you_mean(word: str | int, options) -> str:
     close = difflib.get_close_matches(str(word), [str(o) for o in options], n=1, cutoff=0.6)
     return f" (did you mean {close[0]!r}?)" if close else ""
@@ -150,6 +157,6 @@ def problems_from(exc: pydantic.ValidationError, root) -> list[Problem]:
                 msg = msg[len("Value error, ") :]
             given = err.get("input")
             if not isinstance(given, dict | list) and err["type"] not in ("value_error",):
-                msg += f" (got {given!r})"
+                msg += f" (got {shortened(repr(given))})"
         problems.append(Problem(path, msg))
     return problems

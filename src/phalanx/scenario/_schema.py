@@ -30,7 +30,29 @@ from ._controllers import SecureSpec, merge_table
 from ._kinds import ControllerTable, PlantTable, SignalTable
 from ._plants import KinematicPlantSpec, TorquePlantSpec
 from ._problems import ScenarioConsistencyError, problems_from
-from ._types import Angle, Finite, NonNegative, Positive, Strict
+from ._types import (
+    AbsoluteTolerance,
+    Angle,
+    Damping,
+    Duration,
+    Finite,
+    Inertia,
+    InertiaOrZero,
+    Instant,
+    Length,
+    LengthOrZero,
+    Mass,
+    Position,
+    PositionLimit,
+    Positive,
+    Range,
+    Rate,
+    RelativeTolerance,
+    RobotId,
+    Speed,
+    Strict,
+    range_of,
+)
 
 SignalSpec = SerializeAsAny[SignalTable]  # any registered signal kind (scenario/_signal_kinds.py)
 
@@ -122,30 +144,66 @@ Distribution = UniformDist | NormalDist
 
 
 class Support(typing.NamedTuple):
-    """Admissible range of a physical parameter: > 0 (strict) or >= 0."""
+    """Admissible values of a physical parameter: > 0 (strict) or >= 0, and within its valid
+    range (`limits`, docs/scenario-format.md "Valid ranges")."""
 
     strict: bool
+    limits: Range
 
     def admits(self, x: float) -> bool:
-        return x > 0.0 if self.strict else x >= 0.0
+        positive = x > 0.0 if self.strict else x >= 0.0
+        return positive and self.limits.low <= x <= self.limits.high
 
     def check(self, value):
-        """A distribution must put all its mass on admissible values (uniform: low; normal: the
-        mean, the normal being truncated there), so that every draw is a valid parameter."""
-        if isinstance(value, UniformDist | NormalDist):
-            low = value.support[0]
-            if not self.admits(low):
-                what = "low end of the range" if value.dist == "uniform" else "mean"
-                bound = "greater than 0" if self.strict else "at least 0"
-                raise ValueError(f"the {what} ({low:g}) must be {bound}")
+        """A distribution must put all its mass on admissible values (uniform: its range; normal:
+        the mean, the normal being truncated to the valid range, with a std no wider than that
+        range, so that a draw is accepted often), so that every draw is a valid parameter."""
+        if not isinstance(value, UniformDist | NormalDist):
+            return value
+        low = value.support[0]
+        if not (low > 0.0 if self.strict else low >= 0.0):
+            what = "low end of the range" if value.dist == "uniform" else "mean"
+            bound = "greater than 0" if self.strict else "at least 0"
+            raise ValueError(f"the {what} ({low:g}) must be {bound}")
+        lim = self.limits
+        within = f"between {lim.low:g} and {lim.high:g}{f' {lim.unit}' if lim.unit else ''}"
+        if isinstance(value, UniformDist):
+            a, b = value.support
+            if not (lim.low <= a and b <= lim.high):
+                raise ValueError(f"the range [{a:g}, {b:g}] must lie {within}")
+        else:
+            if not lim.low <= value.mean <= lim.high:
+                raise ValueError(f"the mean ({value.mean:g}) must lie {within}")
+            if value.std > lim.high - lim.low:
+                raise ValueError(
+                    f"the std ({value.std:g}) must be at most the width of the range {within}"
+                )
         return value
 
 
-def param(strict: bool, optional: bool = False):
-    number = Positive if strict else NonNegative
-    support = Support(strict)
+def param(number, strict: bool, optional: bool = False):
+    """A robot parameter of quantity `number` (a ranged type of _types): a number or a
+    distribution of admissible values."""
+    limits = range_of(number)
+    assert limits is not None  # every robot parameter has a valid range
+    support = Support(strict, limits)
     union = tagged("dist", optional, number=number, uniform=UniformDist, normal=NormalDist)
     return Annotated[union, AfterValidator(support.check), support]
+
+
+# each robot parameter's quantity, and whether it must be > 0 (strict) or may be 0
+PARAM_QUANTITIES = {
+    "R": (Length, True),
+    "r": (Length, True),
+    "c": (LengthOrZero, False),
+    "m_b": (Mass, True),
+    "m_w": (Mass, True),
+    "J_c": (Inertia, True),
+    "J_w": (Inertia, True),
+    "J_m": (InertiaOrZero, False),
+    "d1": (Damping, False),
+    "d2": (Damping, False),
+}
 
 
 class RobotParamsSpec(Strict):
@@ -154,16 +212,16 @@ class RobotParamsSpec(Strict):
 
     # param(...), reference(...), LengthRef, AngleRef: pydantic types built when the module is
     # imported, which mypy cannot evaluate as annotations
-    R: param(True) = 0.75  # type: ignore[valid-type]
-    r: param(True) = 0.15  # type: ignore[valid-type]
-    c: param(False) = 0.3  # type: ignore[valid-type]
-    m_b: param(True) = 30.0  # type: ignore[valid-type]
-    m_w: param(True) = 1.0  # type: ignore[valid-type]
-    J_c: param(True) = 15.625  # type: ignore[valid-type]
-    J_w: param(True) = 0.005  # type: ignore[valid-type]
-    J_m: param(False) = 0.0025  # type: ignore[valid-type]
-    d1: param(False) = 5.0  # type: ignore[valid-type]
-    d2: param(False) = 5.0  # type: ignore[valid-type]
+    R: param(*PARAM_QUANTITIES["R"]) = 0.75  # type: ignore[valid-type]
+    r: param(*PARAM_QUANTITIES["r"]) = 0.15  # type: ignore[valid-type]
+    c: param(*PARAM_QUANTITIES["c"]) = 0.3  # type: ignore[valid-type]
+    m_b: param(*PARAM_QUANTITIES["m_b"]) = 30.0  # type: ignore[valid-type]
+    m_w: param(*PARAM_QUANTITIES["m_w"]) = 1.0  # type: ignore[valid-type]
+    J_c: param(*PARAM_QUANTITIES["J_c"]) = 15.625  # type: ignore[valid-type]
+    J_w: param(*PARAM_QUANTITIES["J_w"]) = 0.005  # type: ignore[valid-type]
+    J_m: param(*PARAM_QUANTITIES["J_m"]) = 0.0025  # type: ignore[valid-type]
+    d1: param(*PARAM_QUANTITIES["d1"]) = 5.0  # type: ignore[valid-type]
+    d2: param(*PARAM_QUANTITIES["d2"]) = 5.0  # type: ignore[valid-type]
 
     @classmethod
     def support(cls, name: str) -> Support:
@@ -171,7 +229,7 @@ class RobotParamsSpec(Strict):
 
 
 _override_fields: dict[str, Any] = {
-    k: (param(RobotParamsSpec.support(k).strict, optional=True), None)
+    k: (param(*PARAM_QUANTITIES[k], optional=True), None)
     for k in RobotParamsSpec.model_fields
 }
 RobotParamsOverride = create_model("RobotParamsOverride", __base__=Strict, **_override_fields)
@@ -183,7 +241,7 @@ def _plant_shorthand(value):
 
 
 class RobotSpec(Strict):
-    id: Annotated[int, Field(ge=0)]
+    id: RobotId
     pose: Annotated[list[Angle], Field(min_length=3, max_length=3)]
     velocity: Annotated[list[Finite], Field(min_length=2, max_length=2)] = Field(
         default_factory=lambda: [0.0, 0.0]
@@ -200,7 +258,7 @@ class RobotSpec(Strict):
 
 
 # ---------------------------------------------------------------------------- leader motion
-Point = Annotated[list[Finite], Field(min_length=2, max_length=2)]
+Point = Annotated[list[Position], Field(min_length=2, max_length=2)]
 
 
 class WaypointPath(Strict):
@@ -209,8 +267,8 @@ class WaypointPath(Strict):
 
     kind: Literal["waypoints"]
     points: Annotated[list[Point], Field(min_length=2)]
-    speed: Positive
-    turn_radius: Positive
+    speed: Speed
+    turn_radius: Length
 
     @model_validator(mode="after")
     def _feasible(self):
@@ -221,7 +279,7 @@ class WaypointPath(Strict):
 
 
 class LeaderSpec(Strict):
-    robot: Annotated[int, Field(ge=0)]
+    robot: RobotId
     v: list[SignalSpec] = Field(default_factory=list)
     omega: list[SignalSpec] = Field(default_factory=list)
     path: WaypointPath | None = None
@@ -240,8 +298,8 @@ class _Transition(Strict):
 
     from_: Annotated[Finite, Field(alias="from")]
     to: Finite
-    start: Finite
-    end: Finite
+    start: Instant
+    end: Instant
 
     @model_validator(mode="after")
     def _window(self):
@@ -251,8 +309,8 @@ class _Transition(Strict):
 
 
 class LengthTransition(_Transition):
-    from_: Annotated[Positive, Field(alias="from")]
-    to: Positive
+    from_: Annotated[Length, Field(alias="from")]
+    to: Length
 
 
 class AngleTransition(_Transition):
@@ -292,54 +350,58 @@ def reference(transition: type[_Transition], number, optional: bool):
     return tagged(None, optional, number=number, table=transition, list=chain)
 
 
-LengthRef = reference(LengthTransition, Positive, optional=False)
+LengthRef = reference(LengthTransition, Length, optional=False)
 AngleRef = reference(AngleTransition, Angle, optional=False)
 
 
 class EdgeSpec(Strict):
-    leader: Annotated[int, Field(ge=0)]
-    follower: Annotated[int, Field(ge=0)]
-    l_d: reference(LengthTransition, Positive, optional=True) = None  # type: ignore[valid-type]
+    leader: RobotId
+    follower: RobotId
+    l_d: reference(LengthTransition, Length, optional=True) = None  # type: ignore[valid-type]
     psi_d: reference(AngleTransition, Angle, optional=True) = None  # type: ignore[valid-type]
-    sensor_offset: Positive | None = None
+    sensor_offset: Length | None = None
 
 
 class FormationSpec(Strict):
     l_d: LengthRef = 3.0  # type: ignore[valid-type]
     psi_d: AngleRef = 0.0  # type: ignore[valid-type]
-    sensor_offset: Positive = 0.3
+    sensor_offset: Length = 0.3
     edges: list[EdgeSpec] = Field(min_length=1)
 
 
 class AttackSpec(Strict):
-    transmitter: Annotated[int, Field(ge=0)]
-    receiver: Annotated[int | None, Field(ge=0)] = None  # None: every follower of transmitter
+    transmitter: RobotId
+    receiver: RobotId | None = None  # None: every follower of transmitter
     field: Literal["v", "omega", "theta"]
     signal: SignalSpec
 
 
 class DisturbanceSpec(Strict):
-    robots: list[Annotated[int, Field(ge=0)]] | None = None  # None: every follower
+    robots: list[RobotId] | None = None  # None: every follower
     wheel: Literal["right", "left"]
     signal: SignalSpec
 
+
+MAX_STEPS = 10**9
+SEED_MAX = 2**63 - 1
 
 # dt <= STABLE_STEP[solver] * min(filter_time) for the fixed-step methods (see _step_size_problems)
 STABLE_STEP = {"rk4": 2.5, "heun": 1.8, "euler": 1.8}
 
 
 class SimSpec(Strict):
-    t_final: Positive = 80.0
-    sample_rate: Positive = 100.0
+    t_final: Duration = 80.0
+    sample_rate: Rate = 100.0
     solver: Literal["tsit5", "dopri5", "dopri8", "rk4", "heun", "euler"] = "tsit5"
-    rtol: Positive = 1e-6
-    atol: Positive = 1e-8
-    dt: Positive = 1e-3
-    max_steps: Annotated[int, Field(gt=0)] = 2_000_000
-    seed: Annotated[int, Field(ge=0)] = 0
-    min_distance: Positive = 0.05
-    max_speed: Positive = 50.0
-    max_position: Positive = 1e5
+    rtol: RelativeTolerance = 1e-6
+    atol: AbsoluteTolerance = 1e-8
+    dt: Duration = 1e-3
+    # at most 1e9 steps per chunk (hours of stepping); a 64-bit seed (numpy's SeedSequence)
+    max_steps: Annotated[int, Field(gt=0, le=MAX_STEPS)] = 2_000_000
+    seed: Annotated[int, Field(ge=0, le=SEED_MAX)] = 0
+    min_distance: Length = 0.05
+    max_speed: Speed = 50.0
+    max_position: PositionLimit = 1e5
 
 
 def _plant_input(plant: PlantTable | None) -> str | None:

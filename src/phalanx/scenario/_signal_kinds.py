@@ -16,7 +16,16 @@ from pydantic import Field, model_validator
 from .. import _registry
 from .._signals import Constant, MultiSine, Pulses, PulseTrain, Ramp, Signal, Sinusoid
 from ._kinds import SignalTable
-from ._types import Angle, Finite, NonNegative, Positive
+from ._types import (
+    Angle,
+    AngularFrequency,
+    Bound,
+    Duration,
+    Finite,
+    Frequency,
+    Instant,
+    Rate,
+)
 
 
 class ConstantSignal(SignalTable):
@@ -29,7 +38,7 @@ class StepSignal(SignalTable):
 
     kind: Literal["step"]
     value: Finite
-    start: Finite
+    start: Instant
 
 
 class RampSignal(SignalTable):
@@ -37,13 +46,13 @@ class RampSignal(SignalTable):
 
     kind: Literal["ramp"]
     slope: Finite
-    start: Finite
+    start: Instant
 
 
 class _Periodic(SignalTable):
     amplitude: Finite
-    frequency: Annotated[NonNegative | None, Field(description="[Hz]")] = None
-    angular_frequency: Annotated[NonNegative | None, Field(description="[rad/s]")] = None
+    frequency: Annotated[Frequency | None, Field(description="[Hz]")] = None
+    angular_frequency: Annotated[AngularFrequency | None, Field(description="[rad/s]")] = None
     phase: Angle = 0.0
     offset: Finite = 0.0
 
@@ -77,9 +86,9 @@ class PulseSignal(SignalTable):
     """Rectangular pulses values[k] on [times[k], times[k] + width)."""
 
     kind: Literal["pulses"]
-    times: list[Finite]
+    times: list[Instant]
     values: list[Finite]
-    width: Positive = 0.1
+    width: Duration = 0.1
 
     @model_validator(mode="after")
     def _same_length(self):
@@ -95,9 +104,9 @@ class PulseTrainSignal(SignalTable):
 
     kind: Literal["pulse_train"]
     amplitude: Finite
-    period: Positive
-    width: Positive
-    start: Finite = 0.0
+    period: Duration
+    width: Duration
+    start: Instant = 0.0
 
     @model_validator(mode="after")
     def _shorter_than_period(self):
@@ -111,7 +120,7 @@ class MultiSineSignal(SignalTable):
 
     kind: Literal["multisine"]
     amplitudes: Annotated[list[Finite], Field(min_length=1)]
-    frequencies: Annotated[list[NonNegative], Field(min_length=1, description="[Hz]")]
+    frequencies: Annotated[list[Frequency], Field(min_length=1, description="[Hz]")]
     phases: Annotated[list[Angle], Field(min_length=1)]
 
     @model_validator(mode="after")
@@ -131,8 +140,8 @@ class RandomSignal(SignalTable):
     and the signal's key path by `resolve`, which replaces it with the equivalent `multisine`."""
 
     kind: Literal["random"]
-    bound: Positive
-    cutoff: Annotated[Positive, Field(description="[Hz]")]
+    bound: Bound
+    cutoff: Annotated[Rate, Field(description="[Hz]")]
     components: Annotated[int, Field(gt=0, le=1000)] = 8
 
 

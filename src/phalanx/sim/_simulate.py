@@ -10,8 +10,11 @@ computed up to then are kept and `Trajectory.failure` says which robot, quantity
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
-from collections.abc import Callable
+import signal
+import threading
+from collections.abc import Callable, Iterator
 from typing import Any, NamedTuple
 
 import diffrax
@@ -22,6 +25,7 @@ import numpy as np
 from jax import Array
 from jax.flatten_util import ravel_pytree
 
+from .._errors import RunInterrupted
 from ..formation._geometry import pair_geometry
 from ._closed_loop import ClosedLoop, ControllerGroup, FleetState, PlantGroup, Record
 from ._program_cache import call_cached
@@ -279,8 +283,8 @@ class RunLog:
             self.failure = _diagnose(loop, out, t_end, guards)
         return ok
 
-    def interrupted(self, chunk: Chunk) -> None:
-        self.failure = Failure(chunk.t0, None, "run", "interrupted by the user")
+    def interrupted(self, time: float) -> None:
+        self.failure = Failure(time, None, "run", "interrupted by the user")
 
     def trajectory(self, ts: np.ndarray) -> Trajectory:
         record = jax.tree.map(lambda *a: np.concatenate(a), *self.pieces)
@@ -307,33 +311,65 @@ def integrate(
     The integration is split into chunks (see `plan_chunks`), each one call of the same compiled
     program (`solve_chunk`, through the program cache of sim/_program_cache.py where it is on:
     a later process then does not trace it again); `on_progress(fraction)` is called after
-    each. A guard violation, a solver failure or Ctrl-C ends the run early and the samples
-    computed so far are returned.
+    each. A guard violation or a solver failure ends the run early and the samples computed so
+    far are returned; Ctrl-C raises RunInterrupted (a KeyboardInterrupt) with them, whenever it
+    comes (while the program is traced or compiled too).
     """
     guards = Guards() if guards is None else guards
     ts = sample_times(t_final, sample_rate)
     chunks = plan_chunks(ts, loop.discontinuities(), settings.segment)
     width = max(len(c.samples) for c in chunks)
-    at_start = failed_at_start(loop, y0, guards)
-    if at_start is not None:
-        return at_start
-    log, y = RunLog(), y0
-    for chunk in chunks:
+    log, y, reached = RunLog(), y0, 0.0
+    with _interrupts_noted() as interrupted:
         try:
-            out = call_cached(
-                "solve_chunk", solve_chunk, loop, y, jnp.asarray(chunk.t0), jnp.asarray(chunk.t1),
-                jnp.asarray(padded_times(ts, chunk, width)), settings, guards,
-            )  # fmt: skip
-            out = jax.device_get(out)
+            at_start = failed_at_start(loop, y0, guards)
+            if at_start is not None:
+                return at_start
+            for chunk in chunks:
+                out = call_cached(
+                    "solve_chunk", solve_chunk, loop, y, jnp.asarray(chunk.t0),
+                    jnp.asarray(chunk.t1), jnp.asarray(padded_times(ts, chunk, width)), settings,
+                    guards,
+                )  # fmt: skip
+                out = jax.device_get(out)
+                if not log.add(loop, chunk, ts, out, guards):
+                    break
+                y, reached = out.final, chunk.t1
+                if on_progress is not None:
+                    on_progress(chunk.t1 / t_final)
+                if interrupted():
+                    raise KeyboardInterrupt
         except KeyboardInterrupt:
-            log.interrupted(chunk)
-            break
-        if not log.add(loop, chunk, ts, out, guards):
-            break
-        y = out.final
-        if on_progress is not None:
-            on_progress(chunk.t1 / t_final)
+            log.interrupted(reached)
+            partial = log.trajectory(ts) if log.pieces else None
+            raise RunInterrupted(reached, partial) from None
     return log.trajectory(ts)
+
+
+@contextlib.contextmanager
+def _interrupts_noted() -> Iterator[Callable[[], bool]]:
+    """Yields whether Ctrl-C was pressed since entering. Python raises KeyboardInterrupt
+    wherever it happens to be, and inside a callback whose exceptions are ignored (JAX's
+    garbage-collection callback, a weakref finalizer) it is lost: here it is also noted, so
+    the run stops at the next chunk boundary. In the main thread, chained on the SIGINT
+    handler in force (Python's own, or the command line's, which raise), never on one that
+    ignores the signal."""
+    previous = signal.getsignal(signal.SIGINT)
+    if threading.current_thread() is not threading.main_thread() or not callable(previous):
+        yield lambda: False
+        return
+    seen: list[int] = []
+
+    def note(signum, frame):
+        seen.append(signum)
+        previous(signum, frame)
+        raise KeyboardInterrupt  # a handler that returned: Ctrl-C still stops the run
+
+    signal.signal(signal.SIGINT, note)
+    try:
+        yield lambda: bool(seen)
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 _GUARD_TEXT = {

@@ -9,6 +9,9 @@ simulated in this process with its full result kept, all measured over one analy
     DIR/compare_*.png (or .pdf, .svg)                overlays (io/_compare_figures.py)
     DIR/report.md                                    tables, figure links, measured findings
 
+The folder is written as one unit (io/_folder.py): it holds the earlier comparison until
+every file of this one is written, then switches over.
+
 Nothing here knows a controller's internals: the tables and the report read results only
 (analysis/_report.py).
 """
@@ -16,6 +19,8 @@ Nothing here knows a controller's internals: the tables and the report read resu
 from __future__ import annotations
 
 import os
+import shutil
+import signal
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,7 +35,10 @@ from .._errors import Problem, ScenarioError, SimulationError
 from .._progress import group_bars
 from ..analysis._metrics import Window, WindowSpec, window_in_span
 from ..analysis._report import findings, metrics_frame, report_markdown
-from ..io._results import save
+from ..io._atomic import OutputError, write_text
+from ..io._folder import OutputFolder
+from ..io._interrupt import Interrupted, received, stopped_by_signal
+from ..io._results import interrupted_result, save
 from ..scenario._load import load_scenario
 from ..scenario._problems import did_you_mean
 from ..scenario._schema import Scenario
@@ -117,7 +125,11 @@ def compare(
     or the older t_start, t >= t_start); a bad window raises ResultError. A run that stops
     early is kept with status "failed" (its samples up to then) and the others go on. With
     `out`, writes each run (`<kind>/result.nc`, `<kind>/scenario.toml`), metrics.csv, the
-    overlay figures (`figure_options`: format, dpi, style) and report.md there.
+    overlay figures (`figure_options`: format, dpi, style) and report.md there, as one unit
+    (io/_folder.py): the folder keeps the earlier comparison until all are written. Ctrl-C
+    (or a signal the CLI turns into one) stops the comparison: the runs that finished and the
+    interrupted one's samples are kept in `out`, marked interrupted, and Interrupted (a
+    KeyboardInterrupt) is raised with a note saying so.
     `progress=True` shows one bar per controller on stderr. Metrics the data cannot determine
     emit a MetricWarning each."""
     scn = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
@@ -127,32 +139,96 @@ def compare(
         raise TypeError("give the analysis window as window= or t_start=, not both")
     # one window for every run, from the scenario's horizon (a run that fails keeps it)
     win = window_in_span(0.0, scn.sim.t_final, window if t_start is None else (t_start, None))
-    folder = Path(out) if out is not None else None
-    if folder is not None:
-        folder.mkdir(parents=True, exist_ok=True)
+    if out is None:
+        results = _run_all(plan, kinds, None, progress)
+        frame = metrics_frame(results, window=win)
+        text = findings(results, frame, win)
+        markdown = report_markdown(scn.name, results, frame, [], text, win)
+        return Comparison(results, frame, text, markdown, [], None, None, win)
+    folder = Path(out)
+    with OutputFolder(folder, "compare") as unit:
+        try:
+            return _compare_into(unit, scn, plan, kinds, win, figures, figure_options, progress)
+        except KeyboardInterrupt as exc:
+            raise _keep_interrupted(unit, kinds, exc) from None
+
+
+def _compare_into(
+    unit: OutputFolder,
+    scn: Scenario,
+    plan: SweepPlan,
+    kinds: list[str],
+    win: Window,
+    figures: bool,
+    figure_options: FigureOptions | None,
+    progress: bool | Callable[[str, float], None],
+) -> Comparison:
+    """The comparison written into the staging folder of `unit`, then committed: the output
+    folder switches from the earlier comparison to this one as a unit (io/_folder.py)."""
+    stage = unit.staging
+    results = _run_all(plan, kinds, stage, progress)
+    frame = metrics_frame(results, window=win)
+    text = findings(results, frame, win)
+    write_text(stage / "metrics.csv", frame.to_csv(index=False))
+    figs: list[Path] = []
+    if figures:
+        from ..io._compare_figures import write_compare_figures
+
+        figs = write_compare_figures(results, stage, options=figure_options)
+    markdown = report_markdown(scn.name, results, frame, figs, text, win)
+    write_text(stage / "report.md", markdown)
+    failed = any(ds.attrs.get("status") != "ok" for ds in results.values())
+    unit.commit(status="failed" if failed else "ok")
+    final = [unit.folder / p.relative_to(stage) for p in figs]
+    return Comparison(
+        results, frame, text, markdown, final, unit.folder / "report.md",
+        unit.folder / "metrics.csv", win,
+    )  # fmt: skip
+
+
+def _run_all(
+    plan: SweepPlan,
+    kinds: list[str],
+    stage: Path | None,
+    progress: bool | Callable[[str, float], None],
+) -> dict[str, xr.Dataset]:
+    """Every controller's run, in order; Interrupted as soon as one was stopped by a signal
+    (its samples so far are kept, in `stage` too)."""
     results: dict[str, xr.Dataset] = {}
     with group_bars(kinds, progress) as (on_start, on_progress):
         for run, kind in enumerate(kinds):
             on_start(kind)
             results[kind] = _run(
-                run_scenario(plan, run), kind, folder, lambda f, k=kind: on_progress(k, f)
+                run_scenario(plan, run), kind, stage, lambda f, k=kind: on_progress(k, f)
             )
-    frame = metrics_frame(results, window=win)
-    text = findings(results, frame, win)
-    figs: list[Path] = []
-    csv = report = None
-    if folder is not None:
-        csv = folder / "metrics.csv"
-        frame.to_csv(csv, index=False)
-        if figures:
-            from ..io._compare_figures import write_compare_figures
+            if stopped_by_signal(results[kind]):
+                raise Interrupted(received() or signal.SIGINT)
+    return results
 
-            figs = write_compare_figures(results, folder, options=figure_options)
-    markdown = report_markdown(scn.name, results, frame, figs, text, win)
-    if folder is not None:
-        report = folder / "report.md"
-        report.write_text(markdown)
-    return Comparison(results, frame, text, markdown, figs, report, csv, win)
+
+def _keep_interrupted(unit: OutputFolder, kinds: list[str], exc: KeyboardInterrupt) -> Interrupted:
+    """After Ctrl-C or SIGTERM: commit the runs written so far (the interrupted one with its
+    samples up to then, status "failed"), marked "interrupted" in the manifest; the tables,
+    figures and report of a comparison that did not finish are not kept."""
+    signum = getattr(exc, "signum", None) or received() or signal.SIGINT
+    stage = unit.staging
+    done = [k for k in kinds if (stage / k / "result.nc").is_file()]
+    for k in kinds:  # a run folder without its result (interrupted before it was saved)
+        if k not in done and (stage / k).is_dir():
+            shutil.rmtree(stage / k, ignore_errors=True)
+    for name in ("metrics.csv", "report.md", *(p.name for p in stage.glob("compare_*"))):
+        (stage / name).unlink(missing_ok=True)
+    if not done:
+        return Interrupted(signum, f"no run finished; {unit.unchanged()}")
+    note = (
+        f"the runs of {', '.join(done)} are in {unit.folder} (an interrupted run: its samples "
+        "so far, status failed); no metrics.csv, report.md or figures"
+    )
+    try:
+        unit.commit(status="interrupted", note=note)
+    except (OutputError, Interrupted):
+        return Interrupted(signum, f"nothing kept; {unit.unchanged()}")
+    return Interrupted(signum, note)
 
 
 def _run(scn: Scenario, kind: str, folder: Path | None, on_progress) -> xr.Dataset:
@@ -163,11 +239,16 @@ def _run(scn: Scenario, kind: str, folder: Path | None, on_progress) -> xr.Datas
     built = build(scn)
     if folder is not None:
         (folder / kind).mkdir(parents=True, exist_ok=True)
-        (folder / kind / "scenario.toml").write_text(scn.to_toml())
+        write_text(folder / kind / "scenario.toml", scn.to_toml())
     try:
         ds = simulate(built, progress=on_progress)
     except SimulationError as exc:
         ds = exc.dataset
+    except KeyboardInterrupt as exc:  # keep the samples so far, then stop the comparison
+        partial = interrupted_result(exc, built)
+        if folder is not None and partial is not None:
+            save(partial, folder / kind / "result.nc")
+        raise
     if folder is not None:
         save(ds, folder / kind / "result.nc")
     return ds

@@ -173,6 +173,7 @@ def _batches(builts: dict[int, BuiltScenario], width: int) -> list[list[int]]:
 @float64
 def run_chunk(job: ChunkJob) -> ChunkResult:
     """Build, simulate (batched by structure) and reduce every run of one chunk."""
+    from ..io._interrupt import received
     from ..sim._batch import simulate_batch
 
     _ensure_worker_setup(job.plugins)
@@ -188,6 +189,8 @@ def run_chunk(job: ChunkJob) -> ChunkResult:
                 b0.t_final, b0.sample_rate, b0.settings, b0.guards, width=job.batch_width,
             )  # fmt: skip
         except Exception as exc:  # an engine error must not stop the sweep
+            if received() is not None:  # a signal that surfaced as another error (in a
+                raise KeyboardInterrupt from exc  # compile): stop, never store it as data
             for k in part:
                 kept.status[k] = "failed"
                 kept.error[k] = f"engine error: {type(exc).__name__}: {exc}"

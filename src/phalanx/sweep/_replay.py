@@ -48,9 +48,17 @@ def replay(path: str | os.PathLike, run: int) -> Replay:
             f"{runs.sizes['run']} completed)"
         )
     row = runs.sel(run=run)
+    if str(row.status.values) == "invalid":  # as the sweep found it: no scenario to simulate
+        raise store.StoreError(
+            f"run {run} of {str(path)!r} is stored as invalid, so there is nothing to replay: "
+            f"{row.error.values}"
+        )
     overrides = [str(o) for o in row.overrides.values]
-    scn = scenario_from(attrs["base_scenario"], overrides, f"run {run}")
-    b = build(scn)
+    try:
+        scn = scenario_from(attrs["base_scenario"], overrides, f"run {run}")
+        b = build(scn)
+    except ValueError as exc:  # the sweep stored it as valid: this phalanx builds otherwise
+        raise store.StoreError(f"run {run} of {str(path)!r} no longer builds: {exc}") from None
     traj = simulate_batch(
         [b.loop], [b.y0], b.t_final, b.sample_rate, b.settings, b.guards,
         width=int(attrs["batch_width"]),

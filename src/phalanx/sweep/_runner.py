@@ -10,18 +10,22 @@ missing; `--resume` computes it later.
 
 from __future__ import annotations
 
+import contextlib
 import datetime
 import os
+import signal
+import threading
 import time
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from .._config import XLA_SINGLE_THREAD, float64, set_process_defaults
-from .._errors import SweepError
+from .._errors import StoreError, SweepError
 from .._progress import sweep_bar
+from . import _manifest as manifest
 from . import _store as store
 from ._execute import ChunkJob, ChunkResult, run_chunk, trace_times
 from ._spec import SweepPlan, outputs_of
@@ -52,6 +56,7 @@ class SweepReport:
     failed: int  # failed or invalid runs among those computed now
     task_errors: list[str]
     seconds: float
+    repaired: list[str] = field(default_factory=list)  # damage found on resume, and mended
 
 
 @dataclass(frozen=True)
@@ -203,31 +208,47 @@ def run_sweep(
     follower_ids, metrics = outputs_of(plan)
     attrs = store_attrs(plan, follower_ids, metrics)
     _refuse_foreign(out)  # before the lock file goes in
-    with store.locked(out):
-        _open_store(out, plan, attrs, layout_of(plan, follower_ids, metrics), resume)
-        done = store.completed_chunks(out, plan.chunks_per_cell)
-        pending = [c for c in range(plan.n_chunks) if c not in done]
-        done_runs = sum(len(plan.chunk_runs(c)) for c in done)
-        jobs = jobs_for(plan, pending, follower_ids, metrics)
-        computed = failed = 0
-        errors: list[str] = []
-        with sweep_bar(plan.spec.name, progress) as (on_start, on_chunk):
-            on_start(plan.n_runs, done_runs)
+    client = None
+    if scheduler is not None:  # reach it before anything is written: a bad address leaves none
+        check_scheduler_address(scheduler)
+        client = _connect(scheduler)
+    try:
+        with store.locked(out):
+            repaired = _open_store(out, plan, attrs, layout_of(plan, follower_ids, metrics), resume)
+            report = _compute(plan, out, client, workers, progress, follower_ids, metrics)
+    finally:
+        if client is not None:
+            client.close()
+    report.repaired = repaired
+    report.seconds = time.perf_counter() - t0
+    return report
 
-            def accept(res: ChunkResult) -> None:
-                nonlocal computed, failed
-                store.write_chunk(out, res.data, res.full)
-                computed += res.data.sizes["run"]
-                failed += int(np.sum(res.data.status.values != "ok"))
-                on_chunk(res)
 
-            if workers == 0 and scheduler is None:
-                set_process_defaults()
-                for job in jobs:
-                    accept(run_chunk(job))
-            elif jobs:
-                _run_dask(jobs, accept, errors, scheduler, workers)
-    return SweepReport(plan.n_runs, done_runs, computed, failed, errors, time.perf_counter() - t0)
+def _compute(plan, out, client, workers, progress, follower_ids, metrics) -> SweepReport:
+    """Every chunk the store does not hold, written as it completes."""
+    done = store.completed_chunks(out)
+    pending = [c for c in range(plan.n_chunks) if c not in done]
+    done_runs = sum(len(plan.chunk_runs(c)) for c in done)
+    jobs = jobs_for(plan, pending, follower_ids, metrics)
+    computed = failed = 0
+    errors: list[str] = []
+    with sweep_bar(plan.spec.name, progress) as (on_start, on_chunk):
+        on_start(plan.n_runs, done_runs)
+
+        def accept(res: ChunkResult) -> None:
+            nonlocal computed, failed
+            store.write_chunk(out, res.data, res.full)
+            computed += res.data.sizes["run"]
+            failed += int(np.sum(res.data.status.values != "ok"))
+            on_chunk(res)
+
+        if workers == 0 and client is None:
+            set_process_defaults()
+            for job in jobs:
+                accept(run_chunk(job))
+        elif jobs:
+            _run_dask(jobs, accept, errors, client, workers)
+    return SweepReport(plan.n_runs, done_runs, computed, failed, errors, 0.0)
 
 
 def estimate_sweep(
@@ -243,6 +264,8 @@ def estimate_sweep(
     runs and chunks, how many are left, and the time COST_MODEL gives."""
     out = Path(out)
     follower_ids, metrics = outputs_of(plan)
+    if scheduler is not None:
+        check_scheduler_address(scheduler)
     done: set[int] = set()
     state = "new"
     if store.is_store(out):
@@ -250,7 +273,7 @@ def estimate_sweep(
         if not resume:
             raise _store_exists(out)
         _check_resume(out, plan, store_attrs(plan, follower_ids, metrics))
-        done, state = store.completed_chunks(out, plan.chunks_per_cell), "resume"
+        done, state = _verified_chunks(out), "resume"
     else:
         _refuse_foreign(out)
     t_finals = plan.cell_t_finals()
@@ -279,43 +302,139 @@ def _store_exists(out: Path) -> SweepRefused:
 
 
 def _refuse_foreign(out: Path) -> None:
+    if not store.is_store(out) and (out / manifest.NAME).is_file():
+        raise store.lost_root(out)
     if not store.is_store(out) and store.foreign_entries(out):
         raise SweepRefused(f"{str(out)!r} exists and is not a sweep store; choose another --out")
 
 
-def _open_store(out: Path, plan: SweepPlan, attrs: dict, layout: store.Layout, resume: bool):
-    """Create the store, or check that an existing one is this sweep's and may be resumed."""
+def _open_store(
+    out: Path, plan: SweepPlan, attrs: dict, layout: store.Layout, resume: bool
+) -> list[str]:
+    """Create the store, or check that an existing one is this sweep's and may be resumed, and
+    mend what is damaged (returns what was found, one line each)."""
     if store.is_store(out):
-        store.read_attrs(out)  # a store of another format says so first
+        old = store.read_attrs(out)  # a store of another format says so first
         if not resume:
             raise _store_exists(out)
         _check_resume(out, plan, attrs)
         store.clean_partial(out)
-        return
+        if _interrupted_creation(out):
+            store.wipe(out)
+            _create(out, plan, layout, attrs)
+            return ["the store's creation had been interrupted: created it again"]
+        return _mend(out, plan, layout, old)
     _refuse_foreign(out)
+    _create(out, plan, layout, attrs)
+    return []
+
+
+def _create(out: Path, plan: SweepPlan, layout: store.Layout, attrs: dict) -> None:
+    store.create(out, layout, attrs, *_fixed_by_plan(plan))
+
+
+def _fixed_by_plan(plan: SweepPlan) -> tuple[np.ndarray, list]:
     draws = np.array([plan.draws(r) for r in range(plan.n_runs)], np.float64)
     overrides = [plan.overrides(r) for r in range(plan.n_runs)]
-    store.create(out, layout, attrs, draws.reshape(plan.n_runs, -1), overrides)
+    return draws.reshape(plan.n_runs, -1), overrides
 
 
-def _run_dask(jobs, accept, errors, scheduler, workers) -> None:
+def _interrupted_creation(out: Path) -> bool:
+    """A store without its manifest that never got a chunk: killed while it was created (the
+    manifest is its last file). With chunks written, the manifest was lost: refused."""
+    if (out / manifest.NAME).exists():
+        return False
+    if store.computed_anything(out):
+        raise StoreError(
+            f"{str(out)!r} is damaged: {manifest.NAME} is missing, so none of its computed "
+            "runs can be verified; run the sweep again into a new --out"
+        )
+    return True
+
+
+def _mend(out: Path, plan: SweepPlan, layout: store.Layout, attrs: dict) -> list[str]:
+    """Verify every completed chunk: files made when the store was created are made again
+    from the plan, damaged chunks are taken off the manifest (so they are computed again)."""
+    found = store.damage(out)
+    fixed = [d.part for d in found if d.chunk is None]
+    if fixed:
+        store.repair_fixed(out, layout, attrs, *_fixed_by_plan(plan), fixed)
+    chunks: dict[int, manifest.Damage] = {}
+    for d in found:
+        if d.chunk is not None:
+            chunks.setdefault(d.chunk, d)
+    store.forget_chunks(out, set(chunks))
+    lines = [f"restored {part} (remade from the sweep plan)" for part in fixed]
+    return lines + [f"recomputing {d}" for d in chunks.values()]
+
+
+def _verified_chunks(out: Path) -> set[int]:
+    """The chunks a resume would keep (the dry run's view: nothing is mended)."""
+    if _interrupted_creation(out):
+        return set()
+    return store.completed_chunks(out) - {d.chunk for d in store.damage(out)}
+
+
+# A running scheduler answers within milliseconds; dask retries a refused connection until the
+# timeout, so this is how long a mistyped port makes the user wait.
+CONNECT_TIMEOUT = "10s"
+
+
+def check_scheduler_address(address: str) -> None:
+    """Refuse what cannot be a dask scheduler's address (before anything is written)."""
+    from distributed.comm import parse_address, parse_host_port
+    from distributed.comm.registry import backends
+
+    try:
+        scheme, loc = parse_address(address)
+        if scheme not in backends:
+            raise ValueError(f"unknown protocol {scheme!r} (known: {', '.join(sorted(backends))})")
+        if scheme in ("tcp", "tls", "ws", "wss"):
+            host, _port = parse_host_port(loc)
+            if not host or any(c.isspace() or c in "/?#@" for c in host):
+                raise ValueError(f"{host!r} is not a host name")
+    except ValueError as exc:
+        raise SweepRefused(
+            f"--scheduler {address!r} is not a dask scheduler address ({exc}); expected e.g. "
+            "tcp://host:8786"
+        ) from None
+
+
+def _connect(address: str):
+    """A client of the scheduler at `address`; a SweepRefused if it cannot be reached. Not the
+    process's default client (nor is the local cluster's): xarray would then take a distributed
+    lock for every file this process writes, which fails for a write into memory."""
+    from dask.distributed import Client
+
+    try:
+        return Client(address, timeout=CONNECT_TIMEOUT, set_as_default=False)
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise SweepRefused(f"cannot reach the dask scheduler {address!r}: {exc}") from None
+
+
+def _run_dask(jobs, accept, errors, client, workers) -> None:
+    """Submit every job, write each result as it comes. On Ctrl-C or SIGTERM the futures are
+    cancelled and a local cluster is closed with its logs silenced, so the workers' cancelled
+    tasks print nothing; the interrupt then goes on to the caller."""
     import logging
 
     from dask.distributed import Client, LocalCluster, as_completed
 
     logging.getLogger("distributed").setLevel(logging.ERROR)
     cluster = None
-    if scheduler is None:
+    own = client is None
+    if own:
         # Workers are spawned with this environment: one XLA thread each.
         os.environ["XLA_FLAGS"] = XLA_SINGLE_THREAD
         n = workers or _cores()
-        cluster = LocalCluster(
-            n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
-            silence_logs=logging.CRITICAL,  # a retried task is no error; ours are reported
-        )  # fmt: skip
-        client = Client(cluster)
-    else:
-        client = Client(scheduler, timeout="20s")
+        with _workers_ignore_ctrl_c():
+            cluster = LocalCluster(
+                n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
+                silence_logs=logging.CRITICAL,  # a retried task is no error; ours are reported
+            )  # fmt: skip
+        client = Client(cluster, set_as_default=False)
+    futures: dict = {}
+    stopped = False
     try:
         # run_chunk is looked up here, at call time: the seam the retry test replaces
         futures = {
@@ -325,7 +444,7 @@ def _run_dask(jobs, accept, errors, scheduler, workers) -> None:
             ): job
             for job in jobs
         }  # fmt: skip
-        for fut in as_completed(futures):
+        for fut in as_completed(futures, loop=client.loop):
             job = futures[fut]
             try:
                 res = fut.result()
@@ -337,7 +456,44 @@ def _run_dask(jobs, accept, errors, scheduler, workers) -> None:
                 continue
             accept(res)
             fut.release()
+    except BaseException:  # Ctrl-C, SIGTERM: nothing more is submitted or awaited
+        stopped = True
+        _quiet()
+        with contextlib.suppress(Exception):
+            client.cancel(list(futures), force=True)
+        raise
     finally:
-        client.close()
-        if cluster is not None:
+        if cluster is not None and not stopped:
+            client.close()
             cluster.close()
+        elif cluster is not None:  # quietly, not waiting long for workers in a cancelled task
+            with contextlib.suppress(Exception):
+                client.close(timeout=5)
+            with contextlib.suppress(Exception):
+                cluster.close(timeout=5)
+
+
+@contextlib.contextmanager
+def _workers_ignore_ctrl_c() -> Iterator[None]:
+    """Start the worker processes with SIGINT ignored (a disposition a new process inherits):
+    Ctrl-C in a terminal reaches the whole process group, and a worker would answer it with
+    tracebacks of its cancelled tasks. This process stops them itself. (A Ctrl-C during the
+    few seconds of cluster start-up is lost; the next one counts.)"""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.getsignal(signal.SIGINT)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous if previous is not None else signal.SIG_DFL)
+
+
+def _quiet() -> None:
+    """Silence distributed's loggers in this process (the client, the nanny monitors) for the
+    shutdown: a task cancelled on purpose is no error to report."""
+    import logging
+
+    for name in ("distributed", "tornado", "asyncio"):
+        logging.getLogger(name).setLevel(logging.CRITICAL + 1)

@@ -30,9 +30,11 @@ from pydantic import Field, model_validator
 
 from .._errors import Problem, Problems, ScenarioError, SweepError
 from ..scenario._load import (
+    UnreadableToml,
     _split_path,
     apply_overrides,
     parse_override,
+    parse_toml,
     resolve_source,
     scenario_to_toml,
     validate_scenario,
@@ -386,8 +388,8 @@ def is_sweep_text(text: str) -> bool:
     """Whether TOML `text` is a sweep file: it has a sweep's own keys (base, grid, random, ...)
     and none of a scenario's required tables. Invalid TOML is not a sweep file."""
     try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError:
+        data = parse_toml(text)
+    except (tomllib.TOMLDecodeError, UnreadableToml):
         return False
     return bool(SWEEP_KEYS & data.keys()) and not SCENARIO_KEYS & data.keys()
 
@@ -500,9 +502,11 @@ def plan_sweep(
 
 def _toml(text: str, source: str) -> dict:
     try:
-        return tomllib.loads(text)
+        return parse_toml(text)
     except tomllib.TOMLDecodeError as exc:
         raise SweepFileError(source, [Problem("", f"is not valid TOML: {exc}")]) from None
+    except UnreadableToml as exc:
+        raise SweepFileError(source, [Problem("", str(exc))]) from None
 
 
 def _spec_problems(exc: pydantic.ValidationError) -> list[Problem]:
@@ -524,11 +528,13 @@ def _base_of(
         ref = str(folder / ref)
     try:
         base_source, base_text = resolve_source(ref)
-        base_data = tomllib.loads(base_text)
+        base_data = parse_toml(base_text)
     except ScenarioError as exc:
         return None, _scenario_problems(exc, "base")
     except tomllib.TOMLDecodeError as exc:
         return None, [Problem("base", f"{ref} is not valid TOML: {exc}")]
+    except UnreadableToml as exc:
+        return None, [Problem("base", f"{ref} {exc}")]
     return _with_set(base_data, base_source, fixed, extra)
 
 

@@ -11,19 +11,24 @@ draws are the numeric array `draw(*grid, sample, input)`. Layout of `OUT/` (docs
     full/run-000003.nc   full time series of the runs that keep them (result.nc layout)
     .lock                held by the one process that writes the store (filelock)
 
+    manifest.json        what the store holds, with a sha256 of every file (_manifest.py)
+
 Crash safety: Zarr writes each chunk file to a temporary name and renames it. A sweep chunk
-is one Zarr chunk of every per-run array (a block of one cell's samples), and its `status`
-is written last: a run whose status reads "pending" (the fill value) was not completed, and
-everything of a run whose status is set is in place, whenever the writer was killed. A
-resumed sweep recomputes exactly the chunks with a pending status.
+is one Zarr chunk of every per-run array (a block of one cell's samples); once all its files are
+in place, its entry (the hash of each file) goes into the manifest, which is itself replaced
+atomically. A chunk is complete when the manifest lists it, whenever the writer was killed;
+`--resume` recomputes the chunks it does not list and those whose files no longer match, and
+readers refuse a store whose listed files do not match, naming the chunk and the file.
 """
 
 from __future__ import annotations
 
 import contextlib
 import datetime
+import itertools
 import json
 import os
+import shutil
 import socket
 import sys
 import warnings
@@ -37,8 +42,9 @@ import xarray as xr
 import zarr
 
 from .._errors import StoreError
+from . import _manifest as manifest
 
-FORMAT = "phalanx-sweep/2"
+FORMAT = "phalanx-sweep/3"  # 3: with manifest.json (2 had none, so damage went unseen)
 PENDING = "pending"  # status of a run not computed yet (the fill value)
 LOCK, LOCK_OWNER = ".lock", ".lock-owner"
 DEPENDENCIES = (
@@ -95,13 +101,24 @@ def is_store(path: Path) -> bool:
 def read_attrs(path: Path) -> dict:
     """The store's attributes; a StoreError if `path` is not a store this phalanx reads."""
     if not is_store(path):
+        if (path / manifest.NAME).is_file():
+            raise lost_root(path)
         raise StoreError(f"{str(path)!r} is not a phalanx sweep store (no zarr.json)")
     try:  # read the JSON itself: opening the group would list folders that are not Zarr
         attrs = json.loads((path / "zarr.json").read_text()).get("attributes", {})
     except (OSError, ValueError) as exc:
         raise StoreError(f"{str(path)!r}: unreadable zarr.json: {exc}") from None
+    if not isinstance(attrs, dict):
+        raise StoreError(f"{str(path)!r}: unreadable zarr.json: its attributes are not a table")
     found = attrs.get("format")
     if found != FORMAT:
+        if found == "phalanx-sweep/2":
+            raise StoreError(
+                f"{str(path)!r} was written by an older phalanx (store format {found!r}, "
+                "without the checksums that show whether it is complete and intact; this one "
+                f"reads {FORMAT!r}); run the sweep again into a new --out "
+                "(xarray.open_zarr still opens the old store as it is)"
+            )
         if isinstance(found, str) and found.startswith("phalanx-sweep/"):
             raise StoreError(
                 f"{str(path)!r} was written by an older phalanx (store format {found!r}; this "
@@ -109,6 +126,13 @@ def read_attrs(path: Path) -> dict:
             )
         raise StoreError(f"{str(path)!r} is not a phalanx sweep store (format {found!r})")
     return attrs
+
+
+def lost_root(path: Path) -> StoreError:
+    return StoreError(
+        f"{str(path)!r} is damaged: zarr.json (the store's metadata) is missing; run the sweep "
+        "again into a new --out"
+    )
 
 
 # ----------------------------------------------------------------- the lock
@@ -181,11 +205,21 @@ def create(
     if layout.inputs:
         _array(group, "draw", (*lead, "input"), draws.reshape(*shape, -1),
                (*per_cell, len(layout.inputs)), long_name="random draw of each input")  # fmt: skip
-    _results(group, layout)
+    results = _results(group, layout)
     with warnings.catch_warnings():  # "not in the Zarr v3 spec": xarray reads it all the same
         warnings.simplefilter("ignore")
         zarr.consolidate_metadata(str(path))
     (path / "full").mkdir(exist_ok=True)
+    fixed = ["zarr.json"]
+    for name, arr in zarr.open_group(str(path), mode="r").arrays():
+        fixed.append(f"{name}/zarr.json")
+        if name not in results:
+            fixed += [f"{name}/{arr.metadata.encode_chunk_key(c)}" for c in _chunk_grid(arr)]
+    manifest.save(path, manifest.new(FORMAT, results, manifest.states(path, fixed)))
+
+
+def _chunk_grid(arr: zarr.Array) -> Iterator[tuple[int, ...]]:
+    return itertools.product(*(range(n) for n in arr.cdata_shape))
 
 
 def _coordinates(group, layout: Layout) -> None:
@@ -207,7 +241,7 @@ def _coordinates(group, layout: Layout) -> None:
                long_name="time of the decimated traces")  # fmt: skip
 
 
-def _results(group, layout: Layout) -> None:
+def _results(group, layout: Layout) -> list[str]:
     """The per-run results at their fill values, one Zarr chunk per sweep chunk (a block of
     `chunk_size` samples of one cell), written chunk by chunk."""
     from ..analysis._metrics import COMPARISON_COLUMNS, UNITS
@@ -232,6 +266,8 @@ def _results(group, layout: Layout) -> None:
     _empty(group, "error", lead, shape, chunks, "", long_name="why the run failed", **common)
     _empty(group, "status", lead, shape, chunks, PENDING,
            long_name="ok, failed, invalid, or pending (not computed yet)", **common)  # fmt: skip
+    traces = [f"trace_{v}" for v in layout.trace_vars] if layout.trace_time is not None else []
+    return [*layout.metrics, *traces, "num_steps", "error", "status"]
 
 
 STRING = np.dtypes.StringDType()
@@ -270,23 +306,57 @@ def chunk_region(layout_shape: Sequence[int], runs: Sequence[int]) -> tuple[slic
     return (*(slice(int(i), int(i) + 1) for i in grid), slice(first, first + len(runs)))
 
 
-def write_chunk(path: Path, ds: xr.Dataset, full: dict[int, xr.Dataset]) -> None:
-    """Write one chunk's runs (dim `run`): its full series, its results, its status last."""
+def write_chunk(path: Path, ds: xr.Dataset, full: dict[int, xr.Dataset]) -> int:
+    """Write one chunk's runs (dim `run`): its full series, its results (status last), then its
+    entry in the manifest, which makes it complete. Returns the chunk's id."""
     from ..io._results import save
 
+    entry: dict[str, str | None] = {}
     for run, fds in full.items():
         # lossless: a kept series is compared with replays bit for bit
-        save(fds, path / "full" / f"run-{run:06d}.nc", significant_bits=52)
+        part = f"full/run-{run:06d}.nc"
+        save(fds, path / part, significant_bits=52)
+        entry[part] = manifest.file_state(path / part)
     group = zarr.open_group(str(path), mode="r+")
     status = _array_of(group, "status")
-    region = chunk_region(status.shape, ds.run.values)
+    runs = [int(r) for r in ds.run.values]
+    region = chunk_region(status.shape, runs)
     grid_ones = (1,) * (status.ndim - 1)
     names = [str(n) for n in ds.data_vars if n != "status" and str(n) in group]
-    for name in [*names, "status"]:  # status last: it marks the chunk complete
+    for name in [*names, "status"]:  # status last: a plain Zarr reader sees it as "complete"
+        arr = _array_of(group, name)
+        part = f"{name}/{arr.metadata.encode_chunk_key(_chunk_coords(arr, region))}"
+        _remove(path / part)  # a stale file or a stray folder where the chunk goes
         values = ds[name].values
         if values.dtype.kind in "OUT":
             values = values.astype(STRING)
-        _array_of(group, name)[region] = values.reshape(*grid_ones, *values.shape)
+        arr[region] = values.reshape(*grid_ones, *values.shape)
+        entry[part] = manifest.file_state(path / part)
+    chunk = chunk_id(status, region)
+    current = manifest.load(path)
+    current["chunks"][str(chunk)] = {"runs": [runs[0], runs[-1]], "files": entry}
+    manifest.save(path, current)
+    return chunk
+
+
+def _chunk_coords(arr: zarr.Array, region: tuple[slice, ...]) -> tuple[int, ...]:
+    lead = tuple(int(r.start) // int(c) for r, c in zip(region, arr.chunks, strict=False))
+    return (*lead, *(0,) * (arr.ndim - len(region)))
+
+
+def chunk_id(status: zarr.Array, region: tuple[slice, ...]) -> int:
+    """The sweep chunk of a region: cell * chunks_per_cell + block (as SweepPlan numbers it)."""
+    per_cell = -(-status.shape[-1] // status.chunks[-1])
+    grid = tuple(int(r.start) for r in region[:-1])
+    cell = int(np.ravel_multi_index(grid, status.shape[:-1])) if grid else 0
+    return cell * per_cell + int(region[-1].start) // status.chunks[-1]
+
+
+def _remove(path: Path) -> None:
+    if path.is_dir():
+        shutil.rmtree(path)
+    else:
+        path.unlink(missing_ok=True)
 
 
 def _array_of(group: zarr.Group, name: str) -> zarr.Array:
@@ -296,38 +366,129 @@ def _array_of(group: zarr.Group, name: str) -> zarr.Array:
     return node
 
 
-def completed_chunks(path: Path, chunks_per_cell: int) -> set[int]:
-    """Chunk ids whose runs all have a status (chunk = cell * chunks_per_cell + block)."""
-    status = _array_of(zarr.open_group(str(path), mode="r"), "status")
-    done = np.asarray(status[...] != PENDING).reshape(-1, status.shape[-1])
-    size = status.chunks[-1]
-    return {
-        cell * chunks_per_cell + b
-        for cell in range(done.shape[0])
-        for b in range(chunks_per_cell)
-        if done[cell, b * size : (b + 1) * size].all()
-    }
+def completed_chunks(path: Path, chunks_per_cell: int | None = None) -> set[int]:
+    """Ids of the chunks the manifest lists as complete (none while it is not written yet).
+    Whether their files are intact is `damage`'s question."""
+    del chunks_per_cell  # the manifest numbers the chunks itself
+    try:
+        return {int(k) for k in manifest.load(path)["chunks"]}
+    except StoreError:
+        return set()
+
+
+def complete_runs(path: Path) -> list[int]:
+    """The runs of the chunks the manifest lists (as completed_chunks: unverified)."""
+    chunks = manifest.load(path)["chunks"].values()
+    return sorted(r for e in chunks for r in range(int(e["runs"][0]), int(e["runs"][1]) + 1))
+
+
+def damage(path: Path) -> list[manifest.Damage]:
+    """Every file of the store that differs from the manifest (a StoreError without one)."""
+    return manifest.verify(path, manifest.load(path))
+
+
+def verified(path: Path, attrs: dict) -> dict:
+    """The manifest of an intact store; a StoreError naming the first damage otherwise, and
+    what to do about it."""
+    found = damage(path)
+    if found:
+        source = attrs.get("sweep_source") or "SWEEP_FILE"
+        raise StoreError(
+            f"{manifest.describe(path, found)}; `phalanx sweep {source} --out {path} "
+            "--resume` recomputes what is damaged"
+        )
+    return manifest.load(path)
+
+
+def forget_chunks(path: Path, chunks: set[int]) -> None:
+    """Take chunks off the manifest (they will be recomputed)."""
+    current = manifest.load(path)
+    for c in chunks:
+        current["chunks"].pop(str(c), None)
+    manifest.save(path, current)
+
+
+def computed_anything(path: Path) -> bool:
+    """Whether any chunk of results was ever written (a store without its manifest: was it
+    only interrupted while it was created?)."""
+    return any(p.is_file() for p in (path / "status" / "c").rglob("*")) or any(
+        (path / "full").glob("*.nc")
+    )
+
+
+def wipe(path: Path) -> None:
+    """Remove everything of a store but its lock (to create it again)."""
+    for name in foreign_entries(path):
+        _remove(path / name)
+
+
+def repair_fixed(
+    path: Path,
+    layout: Layout,
+    attrs: dict,
+    draws: np.ndarray,
+    overrides: Sequence[Sequence[str]],
+    parts: list[str],
+) -> None:
+    """Put back files written when the store was created (metadata, what the plan fixes): they
+    are made again from the plan in a scratch store and restored only if their hash is the one
+    the manifest recorded; a StoreError otherwise."""
+    import tempfile
+
+    recorded = manifest.load(path)["fixed"]
+    with tempfile.TemporaryDirectory(prefix="phalanx-rebuild-") as tmp:
+        scratch = Path(tmp) / "store"
+        create(scratch, layout, {k: v for k, v in attrs.items() if k != "format"}, draws,
+               overrides)  # fmt: skip
+        for part in parts:
+            if manifest.file_state(scratch / part) != recorded.get(part):
+                raise StoreError(
+                    f"{str(path)!r} is damaged beyond repair: {part} cannot be made again as "
+                    "it was (run the sweep again into a new --out)"
+                )
+        for part in parts:
+            _remove(path / part)
+            if (scratch / part).is_file():
+                (path / part).parent.mkdir(parents=True, exist_ok=True)
+                shutil.copyfile(scratch / part, path / part)
 
 
 def clean_partial(path: Path) -> None:
     """Remove the temporary files of writes a killed process left behind."""
     for p in path.rglob("*.partial"):
-        p.unlink(missing_ok=True)
+        _remove(p)
 
 
 # ----------------------------------------------------------------- reading
 def open_grid(path: Path) -> xr.Dataset:
-    """The store as `xarray.open_zarr` gives it (dims: grid axes, sample, ...), in memory."""
-    read_attrs(path)
+    """The store as `xarray.open_zarr` gives it (dims: grid axes, sample, ...), in memory, after
+    checking every file against the manifest."""
+    verified(path, read_attrs(path))
+    return _load(path)
+
+
+def _load(path: Path) -> xr.Dataset:
+    """Load array by array, so that a file the manifest cannot vouch for (one of a chunk not
+    computed yet) names its array instead of ending in a decoder's traceback."""
     with xr.open_zarr(str(path), chunks=None) as ds:
+        for name in ds.variables:
+            try:
+                ds[name].load()
+            except Exception as exc:  # any decoder or file error: the store's fault, not ours
+                raise StoreError(
+                    f"{str(path)!r}: cannot read {name}: {type(exc).__name__}: {exc} (a chunk "
+                    "not computed yet holds a damaged file? --resume writes it again)"
+                ) from None
         return ds.load()
 
 
 def open_runs(path: Path) -> xr.Dataset:
     """Every completed run of the store along one dim `run` (sorted), with its grid values,
-    sample and cell as coordinates along `run` (in memory)."""
+    sample and cell as coordinates along `run` (in memory). Completed: listed in the manifest,
+    every file of it intact (a StoreError naming the damage otherwise)."""
     attrs = read_attrs(path)
-    grid = open_grid(path)
+    listed = verified(path, attrs)["chunks"]
+    grid = _load(path)
     lead = (*attrs["grid_dims"], "sample")
     n = int(np.prod([grid.sizes[d] for d in lead]))
 
@@ -342,7 +503,10 @@ def open_runs(path: Path) -> xr.Dataset:
     data = {name: flat(v) for name, v in grid.data_vars.items()}
     keep = [c for c in grid.coords if c not in (*lead, "run", "cell")]
     ds = xr.Dataset(data, coords={"run": flat(grid.run), **along, **{c: grid[c] for c in keep}})
-    ds = ds.isel(run=ds.status.values != PENDING)
+    complete = np.zeros(n, bool)
+    for entry in listed.values():
+        complete[int(entry["runs"][0]) : int(entry["runs"][1]) + 1] = True
+    ds = ds.isel(run=complete)
     if not ds.sizes["run"]:
         raise StoreError(f"{str(path)!r} holds no completed run yet")
     return ds.sortby("run")

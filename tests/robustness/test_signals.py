@@ -1,0 +1,237 @@
+"""Ctrl-C, SIGTERM, SIGHUP and SIGKILL sent to `phalanx run` at seeded moments.
+
+The run goes into a folder that holds an earlier, complete run. A signal while it simulates
+ends it with exit code 128 + the signal and one line; afterwards the folder holds one run,
+complete under its manifest: the earlier one, unchanged (the signal came before a sample was
+computed), or the interrupted one (its samples so far, marked "interrupted"), never a mix and
+never a staging folder or partial file. A signal while the figures are drawn keeps the complete
+result without figures. SIGKILL loses the run in progress only: the earlier run is intact.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import pty
+import random
+import re
+import select
+import shutil
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+
+from phalanx.io._folder import MANIFEST
+from phalanx.io._results import open_result
+
+from .harness import PHALANX, assert_clean, run_cli
+from .test_broken_results import shared_run
+
+pytestmark = pytest.mark.timeout(300)
+
+SEED = 15
+LONG = ("run", "paper-sine", "--set", "sim.t_final=300", "--no-figures", "-q")
+LONG_BAR = LONG[:-1]  # with its progress bar: the test watches it for the first chunk
+DELAYS = random.Random(SEED)  # seconds after the run's scenario is staged (it then simulates)
+
+
+def _sha(folder: Path) -> dict[str, str]:
+    return {
+        p.relative_to(folder).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(folder.rglob("*"))
+        if p.is_file()
+    }
+
+
+def _staged(folder: Path, name: str) -> bool:
+    return any(folder.glob(f".phalanx-staging-*/{name}"))
+
+
+def _start_and_signal(args, folder: Path, cwd: Path, signum: int, when: str, delay: float):
+    """Start `phalanx *args`, wait until `when` is staged, wait `delay`, send `signum`."""
+    env = {**os.environ, "COLUMNS": "200", "NO_COLOR": "1"}
+    proc = subprocess.Popen(
+        [PHALANX, *args, "-o", str(folder)], cwd=cwd, env=env, text=True,
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+    )  # fmt: skip
+    try:
+        deadline = time.monotonic() + 180
+        while not _staged(folder, when):
+            assert proc.poll() is None, ("ended before the signal", proc.communicate())
+            assert time.monotonic() < deadline, "the run never got there"
+            time.sleep(0.02)
+        time.sleep(delay)
+        assert proc.poll() is None, ("ended before the signal", proc.communicate())
+        proc.send_signal(signum)
+        out, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    return subprocess.CompletedProcess(proc.args, proc.returncode, out, err)
+
+
+ANSI = re.compile(r"\x1b\[[0-9;?]*[A-Za-z]")
+DONE = re.compile(r"(\d+\.\d)% of")
+
+
+def _chunk_done(seen: bytes) -> bool:
+    """Whether the progress bar written so far shows more than 0 % done."""
+    text = ANSI.sub("", seen.decode(errors="replace"))
+    return any(float(m) > 0 for m in DONE.findall(text))
+
+
+def _signal_after_first_chunk(args, folder: Path, cwd: Path, signum: int, delay: float):
+    """Start `phalanx *args` with its progress bar on a terminal (a pty), wait until the bar
+    shows a finished integration chunk, wait `delay`, send `signum`; stderr without the bar's
+    control codes."""
+    env = {**os.environ, "COLUMNS": "200", "NO_COLOR": "1", "TERM": "xterm"}
+    master, slave = pty.openpty()
+    proc = subprocess.Popen(
+        [PHALANX, *args, "-o", str(folder)], cwd=cwd, env=env,
+        stdout=subprocess.DEVNULL, stderr=slave,
+    )  # fmt: skip
+    os.close(slave)
+    seen = b""
+
+    def drain(timeout: float) -> None:
+        nonlocal seen
+        ready, _, _ = select.select([master], [], [], timeout)
+        if ready:
+            try:
+                seen += os.read(master, 1 << 16)
+            except OSError:  # the child closed the terminal
+                pass
+
+    try:
+        deadline = time.monotonic() + 240
+        while not any(
+            float(m) > 0 for m in DONE.findall(ANSI.sub("", seen.decode(errors="replace")))
+        ):
+            assert proc.poll() is None, ("ended before the signal", seen[-2000:])
+            assert time.monotonic() < deadline, "no chunk finished"
+            drain(0.05)
+        end = time.monotonic() + delay
+        while time.monotonic() < end:
+            drain(0.02)
+        assert proc.poll() is None, ("ended before the signal", seen[-2000:])
+        proc.send_signal(signum)
+        deadline = time.monotonic() + 120
+        while proc.poll() is None and time.monotonic() < deadline:
+            drain(0.05)
+        drain(0.2)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        proc.wait()
+        os.close(master)
+    text = ANSI.sub("", seen.decode(errors="replace")).replace("\r", "\n")
+    errors = "".join(line.strip() + "\n" for line in text.splitlines() if "error:" in line)
+    if "Traceback" in text:
+        errors += text
+    return subprocess.CompletedProcess(proc.args, proc.returncode, "", errors)
+
+
+@pytest.fixture
+def earlier(tmp_path_factory, tmp_path) -> Path:
+    folder = tmp_path / "out"
+    shutil.copytree(shared_run(tmp_path_factory), folder)
+    return folder
+
+
+def _one_run(folder: Path, before: dict[str, str]) -> str:
+    """The folder holds one complete run: "earlier" (unchanged) or "interrupted"."""
+    leftovers = [p for p in folder.rglob("*") if ".partial" in p.name or "staging" in p.name]
+    assert leftovers == []
+    now = _sha(folder)
+    if now == before:
+        return "earlier"
+    manifest = json.loads((folder / MANIFEST).read_text())
+    assert manifest["state"] == "complete" and manifest["status"] == "interrupted", manifest
+    assert sorted(manifest["files"]) == ["result.nc", "scenario.toml"]
+    assert sorted(now) == sorted([MANIFEST, "result.nc", "scenario.toml"])
+    ds = open_result(folder / "result.nc")  # the manifest vouches for it
+    assert ds.attrs["status"] == "failed" and "interrupted by the user" in ds.attrs["failure"]
+    assert 0 < float(ds.time[-1]) < 300
+    assert "t_final = 300.0" in (folder / "scenario.toml").read_text()
+    return "interrupted"
+
+
+@pytest.mark.parametrize(
+    ("signum", "code", "delay"),
+    [
+        (signal.SIGINT, 130, DELAYS.uniform(0.0, 1.0)),
+        (signal.SIGTERM, 143, DELAYS.uniform(0.0, 1.0)),
+    ],
+    ids=["SIGINT", "SIGTERM"],
+)
+def test_a_signal_while_simulating_keeps_the_samples(earlier, tmp_path, signum, code, delay):
+    """After the first chunk: the folder switches to the interrupted run, marked so."""
+    before = _sha(earlier)
+    proc = _signal_after_first_chunk(LONG_BAR, earlier, tmp_path, signum, delay)
+    name = "Ctrl-C (SIGINT)" if signum == signal.SIGINT else signal.Signals(signum).name
+    assert_clean(proc, code, f"error: interrupted by {name}; the samples up to t = ")
+    assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+    assert "(status failed, interrupted); no figures" in proc.stderr
+    assert _one_run(earlier, before) == "interrupted"
+
+
+def test_sighup_before_the_first_sample_keeps_the_earlier_run(earlier, tmp_path):
+    """While the program is traced and compiled: nothing computed, the folder unchanged."""
+    before = _sha(earlier)
+    proc = _start_and_signal(LONG, earlier, tmp_path, signal.SIGHUP, "scenario.toml", 0.2)
+    assert_clean(proc, 129, "error: interrupted by SIGHUP; ")
+    assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+    assert _one_run(earlier, before) == "earlier" or "the samples up to" in proc.stderr
+
+
+def test_sigterm_while_drawing_figures_keeps_the_result(tmp_path):
+    folder = tmp_path / "out"
+    args = ("run", "paper-sine", "--set", "sim.t_final=2", "-q")
+    proc = _start_and_signal(args, folder, tmp_path, signal.SIGTERM, "result.nc", 0.0)
+    assert_clean(proc, 143, "error: interrupted by SIGTERM; ")
+    manifest = json.loads((folder / MANIFEST).read_text())
+    assert manifest["state"] == "complete"
+    if manifest["note"]:  # the signal came while the figures were drawn (as intended)
+        assert manifest["note"] == "figures not written (interrupted)"
+        assert sorted(manifest["files"]) == ["result.nc", "scenario.toml"]
+        assert "without figures" in proc.stderr
+    assert open_result(folder / "result.nc").attrs["status"] == "ok"
+    assert sorted(p.name for p in folder.iterdir() if not p.name.startswith(".")) == sorted(
+        [MANIFEST, *manifest["files"]]
+    )
+
+
+def test_sigkill_loses_only_the_run_in_progress(earlier, tmp_path):
+    before = _sha(earlier)
+    proc = _start_and_signal(LONG, earlier, tmp_path, signal.SIGKILL, "scenario.toml", 0.5)
+    assert proc.returncode == -signal.SIGKILL
+    staged = [p for p in earlier.iterdir() if p.name.startswith(".phalanx-staging-")]
+    assert len(staged) == 1  # the killed run's, hidden; the next run into the folder removes it
+    shutil.rmtree(staged[0])
+    assert _sha(earlier) == before
+    assert_clean(run_cli("metrics", str(earlier / "result.nc"), cwd=tmp_path), 0, "")
+
+
+@pytest.mark.parametrize("delay", [0.3, 1.0, 2.0])
+def test_ctrl_c_while_phalanx_loads_is_never_lost(tmp_path, delay):
+    """While JAX loads, Python often runs its garbage-collection callback, and a Ctrl-C raised
+    inside it would be swallowed (the command carried on and exited 0): it is noted instead,
+    and the command ends as interrupted, with no traceback and no "Exception ignored" report."""
+    env = {**os.environ, "COLUMNS": "200", "NO_COLOR": "1"}
+    proc = subprocess.Popen(
+        [PHALANX, "validate", "paper-sine"], cwd=tmp_path, env=env, text=True,
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+    )  # fmt: skip
+    time.sleep(delay)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=120)
+    if proc.returncode == 0 and "interrupted" not in err:
+        pytest.skip(f"validate finished within {delay} s, before the signal")  # a fast machine
+    assert proc.returncode == 130, (proc.returncode, out, err)
+    assert "Traceback" not in err and "Exception ignored" not in err, err
+    assert "interrupted" in err, err
