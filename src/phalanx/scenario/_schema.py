@@ -229,8 +229,7 @@ class RobotParamsSpec(Strict):
 
 
 _override_fields: dict[str, Any] = {
-    k: (param(*PARAM_QUANTITIES[k], optional=True), None)
-    for k in RobotParamsSpec.model_fields
+    k: (param(*PARAM_QUANTITIES[k], optional=True), None) for k in RobotParamsSpec.model_fields
 }
 RobotParamsOverride = create_model("RobotParamsOverride", __base__=Strict, **_override_fields)
 

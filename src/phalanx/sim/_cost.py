@@ -1,11 +1,11 @@
 """What a run will cost, known before it starts, and what this machine cannot do.
 
 A scenario can be valid key by key and still ask for the impossible: `t_final = 1e9` s at
-100 Hz is 1e11 output samples (745 GiB for the result), a pulse train with a 1 us period over
-80 s is 1.6e8 integration chunks (each one call of the compiled program), a 1 ns filter time
-makes every explicit method take at least 2e10 steps. `estimate` computes, from counts the
-builder knows without integrating, the output samples, the chunks, the memory of the result
-and of the solver, and the fewest steps the run's time scales allow; `problems` says which of
+100 Hz is 1e11 output samples (115 TiB for paper-sine's result), a pulse train with a 1 us
+period over 80 s is 1.6e8 integration chunks (each one call of the compiled program), a 1 ns
+filter time makes every explicit method take at least 2e10 steps. `estimate` computes, from
+counts the builder knows without integrating, the output samples, the chunks, the memory of the
+result and of the solver, and the fewest steps the run's time scales allow; `problems` says which of
 them this machine cannot afford, with the key that asks for it.
 
 Every number is a float (1e308 samples is a number, not an OverflowError) and every count is an
@@ -25,8 +25,8 @@ BYTES_PER_FLOAT = 8  # the result is float64
 # Peak memory of a run over its recorded floats (the chunks' pieces, their concatenation, the
 # Dataset, the NetCDF encoder's buffers, the metrics of `phalanx run`), on top of the
 # process's own (JAX, the compiled program: about 1 GiB). Measured with paper-sine 80 s at
-# 2000 Hz (docs/scenario-format.md, "What a run may cost"): simulate + save 2.9x, `phalanx run`
-# 4.2x; 5 keeps a margin.
+# 2000 Hz (docs/scenario-format.md, "What a run may cost"): simulate + save 2.45x the Dataset,
+# `phalanx run` 3.6x (the recorded floats are ~0.9x the Dataset); 5 keeps a margin.
 RESULT_MULTIPLE = 5.0
 PROCESS_BYTES = 1 << 30
 MAX_CHUNKS = 100_000  # each chunk is a host round trip of ~1-10 ms besides its steps
