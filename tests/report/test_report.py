@@ -214,6 +214,16 @@ def test_dataset_in_memory(run_nc, tmp_path):
         report(xr.Dataset({"a": ("t", [1.0])}), tmp_path / "x.html")
 
 
+def test_an_unwritable_target_is_one_error_and_leaves_no_partial_file(run_nc, tmp_path):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a folder")
+    with pytest.raises(px.PhalanxError, match="cannot create the folder"):
+        report(run_nc, blocker / "report.html")
+    out = report(run_nc, tmp_path / "r.html")  # written under a temporary name, then renamed
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a-file", "r.html"]
+    assert out.read_text(encoding="utf-8").rstrip().endswith("</html>")
+
+
 def _app() -> typer.Typer:
     app = typer.Typer(pretty_exceptions_enable=False, rich_markup_mode=None)
 

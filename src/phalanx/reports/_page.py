@@ -172,9 +172,13 @@ def render(out: Path, **context: Any) -> Path:
             **{k: v for k, v in context.items() if k != "figures"},
         )
     )
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(page, encoding="utf-8")
-    return out
+    from ..io._atomic import OutputError, write_text
+
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"cannot create the folder {out.parent}: {exc.strerror or exc}") from None
+    return write_text(out, page)  # atomic: an earlier report stays whole until this one is
 
 
 def json_script_raw(figures: Mapping[str, str]) -> str:
