@@ -16,6 +16,7 @@ nav:
   - Interactive reports: report.md
   - Equations to code: equations.md
   - Conventions: conventions.md
+  - Hardening the secure controller: hardening.md
   - Findings: findings.md
   - API reference: api.md
 plugins:

@@ -322,7 +322,8 @@ def test_a_5_s_run_gives_numbers_without_warnings():
     said, df = _caught(_ds_until(5.0))
     assert said == []
     assert df.attrs["window"].description == "t in [2.5, 5] s (second half of a 5 s run)"
-    assert np.isfinite(df.drop(columns=["a_hat_w_ratio", "f_tau"]).to_numpy(float)).all()
+    no_omega_attack = ["a_hat_w_ratio", "a_hat_w_ratio_end"]
+    assert np.isfinite(df.drop(columns=[*no_omega_attack, "f_tau"]).to_numpy(float)).all()
 
 
 def test_what_the_data_cannot_tell_is_warned_with_its_reason():

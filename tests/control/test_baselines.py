@@ -43,7 +43,7 @@ def clean_run():
 
 
 def test_every_kind_is_registered():
-    own = ("secure", "dsc-rbfn", "kinematic", "exact-model", "sliding-mode")
+    own = ("secure", "secure-hardened", "dsc-rbfn", "kinematic", "exact-model", "sliding-mode")
     assert controller_registry.names()[: len(own)] == own  # a test may have registered more
 
 

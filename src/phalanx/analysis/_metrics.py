@@ -438,6 +438,16 @@ def estimate_ratio(ds: xr.Dataset, channel: str = "v") -> xr.DataArray:
     return est / bound.where(bound > 0)
 
 
+def final_estimate_ratio(ds: xr.Dataset, channel: str = "v", tail: float = 0.25) -> xr.DataArray:
+    """max of a_hat over the last `tail` of the run / max_t |a(t)|: where the estimate has
+    settled against the true bound (the peak of estimate_ratio may be the initial transient)."""
+    name = "v" if channel == "v" else "w"
+    first, last = float(ds.time[0]), float(ds.time[-1])
+    est = within(ds[f"a_hat_{name}"], last - tail * (last - first)).max("time")
+    bound = attack_bound(ds, f"attack_{name}")
+    return est / bound.where(bound > 0)
+
+
 COMPARISON_COLUMNS = {
     # name: (label, unit)
     "rms_e1": ("RMS |e1|", "m"),
@@ -461,9 +471,11 @@ COMPARISON_COLUMNS = {
     "a_hat_v_max": ("max a_hat_v", "m/s"),
     "a_v_bound": ("max |a_v|", "m/s"),
     "a_hat_v_ratio": ("a_hat_v / bound", "1"),
+    "a_hat_v_ratio_end": ("a_hat_v / bound, last quarter", "1"),
     "a_hat_w_max": ("max a_hat_w", "rad/s"),
     "a_w_bound": ("max |a_w|", "rad/s"),
     "a_hat_w_ratio": ("a_hat_w / bound", "1"),
+    "a_hat_w_ratio_end": ("a_hat_w / bound, last quarter", "1"),
 }
 
 
@@ -509,6 +521,7 @@ def comparison_table(
         out[f"a_hat_{ch}_max"] = f[f"a_hat_{ch}"].max("time")
         out[f"a_{ch}_bound"] = attack_bound(f, f"attack_{a}")
         out[f"a_hat_{ch}_ratio"] = estimate_ratio(f, ch)
+        out[f"a_hat_{ch}_ratio_end"] = final_estimate_ratio(f, ch, tail)
     table = xr.Dataset(
         {k: v.drop_vars([c for c in v.coords if c != "robot"]) for k, v in out.items()}
     )
@@ -611,10 +624,9 @@ def why_nan(
         return f"no samples in the window {window.description}: the data ends at {ends:g} s"
     if bool(data.isnull().all()):
         return None
-    if (
-        name.endswith("_ratio")
-        and not float(attack_bound(run, f"attack_{name[6]}").sel(robot=robot)) > 0
-    ):
+    if (name.endswith("_ratio") or name.endswith("_ratio_end")) and not float(
+        attack_bound(run, f"attack_{name[6]}").sel(robot=robot)
+    ) > 0:
         return None
     if name in SPECTRAL:
         problem = spectrum_problem(data.time.values, cutoff)

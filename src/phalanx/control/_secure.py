@@ -17,6 +17,7 @@ import jax.numpy as jnp
 from jax import Array
 
 from ..formation._geometry import wrap_angle
+from ._adaptation import AdaptationLaw, PaperTanh, RobustTerm, SigmaModification
 from ._base import ControllerSignals, FollowerController, Measurement
 from ._dsc import filter_rate
 from ._rbf import CentreBasis, LatticeBasis
@@ -48,6 +49,8 @@ class SecureState(eqx.Module):
     alpha_f: Array  # DSC-filtered virtual control, (2,)
     a_hat: Array  # attack-bound estimates (a_hat_v, a_hat_w), eq. (18)
     W: Array  # RBFN weights (W_1, W_2), (2, N_h), eq. (24)
+    # the low-pass filtered compensation terms (of zeta1, zeta2), only with a compensation filter
+    compensation: Array | None = None
 
 
 class VirtualControl(NamedTuple):
@@ -58,18 +61,37 @@ class VirtualControl(NamedTuple):
 
 
 class SecureController(FollowerController):
-    """tau_j = -B^{-1} (W_hat^T Phi + k4 e4 + Lambda)  (eq. 23) with adaptation (18), (24)."""
+    """tau_j = -B^{-1} (W_hat^T Phi + k4 e4 + Lambda)  (eq. 23) with adaptation (18), (24).
+
+    `adaptation` and `robust` are the paper's eq. (18) and tanh term unless a variant is chosen
+    (control/_adaptation.py); `compensation_filter` > 0 [s] passes the compensation terms of
+    zeta through a first-order low-pass filter of that time constant (a state of its own)."""
 
     gains: SecureGains
     basis: LatticeBasis | CentreBasis
     attack_compensation: bool = eqx.field(static=True, default=True)
+    adaptation: AdaptationLaw = SigmaModification()
+    robust: RobustTerm = PaperTanh()
+    compensation_filter: Array | None = None
+
+    def compensation_terms(self, a_hat: Array, e1: Array, e2: Array, l: Array):
+        """The robust terms of zeta (below eq. 16): (that of zeta1, the a_v and a_w ones of
+        zeta2)."""
+        eps, a_v, a_w = self.gains.eps, a_hat[0], a_hat[1]
+        return self.robust(a_v, e1, eps), self.robust(a_v, e2, eps, l), self.robust(a_w, e2, eps)
 
     def virtual_control(
-        self, theta_r: Array, a_hat: Array, m: Measurement, received: Array
+        self,
+        theta_r: Array,
+        a_hat: Array,
+        m: Measurement,
+        received: Array,
+        compensation: Array | None = None,
     ) -> VirtualControl:
         """Errors (7)-(9) and the virtual controls alpha (15).
 
-        `received` = (theta_i, v_i, omega_i) as received, possibly corrupted (eq. 5).
+        `received` = (theta_i, v_i, omega_i) as received, possibly corrupted (eq. 5);
+        `compensation` = the filtered compensation terms of (zeta1, zeta2), with a filter.
         """
         g = self.gains
         theta_i, v_bar, w_bar = received[0], received[1], received[2]
@@ -77,21 +99,17 @@ class SecureController(FollowerController):
         e1 = m.l - m.l_d  # (7)
         e2 = wrap_angle(psi - m.psi_d)  # (8)
         e3 = theta_r - m.theta  # (9)
-        a_v, a_w = a_hat[0], a_hat[1]
+        if compensation is None:
+            c1, c2v, c2w = self.compensation_terms(a_hat, e1, e2, m.l)
+        else:  # the filtered sum of zeta2's two terms stands in for both
+            c1, c2v, c2w = compensation[0], compensation[1], jnp.zeros_like(compensation[1])
         zeta1 = (
             g.k1 * e1
-            + a_v * jnp.tanh(a_v * e1 / g.eps)
+            + c1
             - m.l_d_dot  # printed "- l_d": a typo, see the module docstring
             + v_bar * jnp.cos(psi)
         )
-        zeta2 = (
-            g.k2 * e2
-            + w_bar
-            - v_bar * jnp.sin(psi) / m.l
-            - m.psi_d_dot
-            + (a_v / m.l) * jnp.tanh(a_v * e2 / (g.eps * m.l))
-            + a_w * jnp.tanh(a_w * e2 / g.eps)
-        )
+        zeta2 = g.k2 * e2 + w_bar - v_bar * jnp.sin(psi) / m.l - m.psi_d_dot + c2v + c2w
         sin_phi, cos_phi = jnp.sin(m.phi), jnp.cos(m.phi)
         alpha1 = zeta1 * cos_phi - m.l * zeta2 * sin_phi  # (15)
         alpha2 = -(zeta1 / m.d) * sin_phi - (m.l / m.d) * zeta2 * cos_phi
@@ -103,11 +121,17 @@ class SecureController(FollowerController):
         return state.alpha_f
 
     def initial_state(self, m: Measurement, received: Array) -> SecureState:
-        """theta_r(0) = theta_j(0), a_hat(0) = 0, W_hat(0) = 0, alpha_f(0) = alpha(0)."""
+        """theta_r(0) = theta_j(0), a_hat(0) = 0, W_hat(0) = 0, alpha_f(0) = alpha(0) (and
+        the filtered compensation 0, its value at a_hat = 0)."""
         a_hat = jnp.zeros(2)
         vc = self.virtual_control(m.theta, a_hat, m, received)
+        filtered = None if self.compensation_filter is None else jnp.zeros(2)
         return SecureState(
-            theta_r=m.theta, alpha_f=vc.alpha, a_hat=a_hat, W=jnp.zeros((2, self.basis.size))
+            theta_r=m.theta,
+            alpha_f=vc.alpha,
+            a_hat=a_hat,
+            W=jnp.zeros((2, self.basis.size)),
+            compensation=filtered,
         )
 
     def __call__(
@@ -115,19 +139,25 @@ class SecureController(FollowerController):
     ) -> tuple[Array, SecureState, ControllerSignals]:
         """Torque (right, left), the controller state's time derivative, recorded signals."""
         g = self.gains
-        vc = self.virtual_control(state.theta_r, state.a_hat, m, received)
+        vc = self.virtual_control(state.theta_r, state.a_hat, m, received, state.compensation)
         e1, e2, e3, alpha = vc
         theta_r_dot = alpha[1] - g.k3 * e3  # (16)
-        if self.attack_compensation:  # (18)
-            a_hat_dot = jnp.stack(
-                [
-                    g.gamma_v * (jnp.abs(e1) + jnp.abs(e2) / m.l)
-                    - g.gamma_v * g.sigma_1 * state.a_hat[0],
-                    g.gamma_w * jnp.abs(e2) - g.gamma_w * g.sigma_2 * state.a_hat[1],
-                ]
+        if self.attack_compensation:  # (18), or the chosen variant
+            drive = jnp.stack([jnp.abs(e1) + jnp.abs(e2) / m.l, jnp.abs(e2)])
+            a_hat_dot = self.adaptation.rate(
+                state.a_hat,
+                drive,
+                jnp.stack([g.gamma_v, g.gamma_w]),
+                jnp.stack([g.sigma_1, g.sigma_2]),
             )
         else:
             a_hat_dot = jnp.zeros(2)
+        if state.compensation is None or self.compensation_filter is None:
+            compensation_dot = None
+        else:  # the first-order filter T c_f' = c - c_f on the unfiltered terms
+            c1, c2v, c2w = self.compensation_terms(state.a_hat, e1, e2, m.l)
+            raw = jnp.stack([c1, c2v + c2w])
+            compensation_dot = (raw - state.compensation) / self.compensation_filter
         alpha_f_dot = filter_rate(state.alpha_f, alpha, g.filter_time)
         filter_error = state.alpha_f - alpha  # (11), the paper's second "omega_j"
         e4 = m.velocity - state.alpha_f  # (10)
@@ -146,7 +176,13 @@ class SecureController(FollowerController):
         rates = jnp.stack([g.gamma_1, g.gamma_2])[:, None]
         leaks = jnp.stack([g.sigma_3, g.sigma_4])[:, None]
         W_dot = rates * phi_basis[None, :] * e4[:, None] - rates * leaks * state.W  # (24)
-        state_dot = SecureState(theta_r=theta_r_dot, alpha_f=alpha_f_dot, a_hat=a_hat_dot, W=W_dot)
+        state_dot = SecureState(
+            theta_r=theta_r_dot,
+            alpha_f=alpha_f_dot,
+            a_hat=a_hat_dot,
+            W=W_dot,
+            compensation=compensation_dot,
+        )
         signals = ControllerSignals(
             e1=e1,
             e2=e2,

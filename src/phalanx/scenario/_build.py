@@ -328,13 +328,17 @@ def run_demand(built: BuiltScenario, given: Scenario | None = None) -> _cost.Dem
     for k, robot in enumerate(scn.robots):
         if robot.id == scn.leader.robot:
             continue
-        taus = getattr(scn.controller_for(robot.id), "filter_time", None)
-        if taus:
-            own = "filter_time" in robot.controller
-            key = f"robots[{k}].controller.filter_time" if own else "controller.filter_time"
-            tau = min(taus)
-            what = f"the filter time constant {tau:g} s"
-            scales.append(_cost.TimeScale(key, stability * tau, t_final, what))
+        controller = scn.controller_for(robot.id)
+        # the controller's first-order filters: the DSC filter (11), the compensation filter
+        for name in ("filter_time", "compensation_filter"):
+            taus = getattr(controller, name, None)
+            taus = [taus] if isinstance(taus, float) else taus
+            if taus and min(taus) > 0.0:
+                own = name in robot.controller
+                key = f"robots[{k}].controller.{name}" if own else f"controller.{name}"
+                tau = min(taus)
+                what = f"the filter time constant {tau:g} s"
+                scales.append(_cost.TimeScale(key, stability * tau, t_final, what))
     state = sum(int(np.size(leaf)) for leaf in jax.tree.leaves(built.y0))
     return _cost.Demand(
         t_final=t_final,

@@ -12,9 +12,10 @@ from typing import Annotated, Literal, cast
 
 import numpy as np
 from jax import Array
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from .. import _registry
+from ..control import _adaptation as adapt
 from ..control._base import FollowerController
 from ..control._rbf import CentreBasis, LatticeBasis
 from ..control._secure import SecureController, SecureGains
@@ -27,7 +28,9 @@ from ._kinds import ControllerTable, KindTable
 from ._types import (
     Damping,
     Duration,
+    DurationOrZero,
     Finite,
+    Fraction,
     Gain,
     GainOrZero,
     Inertia,
@@ -69,10 +72,21 @@ class RBFSpec(Strict):
 
 
 Pair = Annotated[list[Duration], Field(min_length=2, max_length=2)]
+GainPair = Annotated[list[Gain], Field(min_length=2, max_length=2)]
+
+ADAPTATION_LAWS = ("sigma", "sigma-prior", "e-mod", "projection", "dead-zone")
+PRIOR_LAWS = ("sigma-prior", "e-mod", "projection")  # the laws that need `prior_bound`
 
 
 class SecureSpec(ControllerTable):
-    """The paper's secure controller, eqs. (7)-(24); defaults are the gains of Section 4."""
+    """The paper's secure controller, eqs. (7)-(24); defaults are the gains of Section 4.
+
+    The attack compensation's variants (docs/hardening.md) are off by default:
+    `adaptation` (the law of a_hat: the paper's "sigma", or "sigma-prior", "e-mod",
+    "projection" with `prior_bound` [a_v, a_w] and `projection_tolerance`, "dead-zone" with
+    `dead_zone` [delta_v m, delta_w rad]), `robust` (the paper's "tanh" or "capped-slope",
+    whose slope stays below `slope_max` [1/s]) and `compensation_filter` (a low-pass time
+    constant [s] on the compensation terms; 0 = none)."""
 
     kind: Literal["secure"] = "secure"
     k1: Gain = 5.0
@@ -91,17 +105,79 @@ class SecureSpec(ControllerTable):
     eps: Gain = 0.5
     attack_compensation: bool = True
     rbf: RBFSpec = Field(default_factory=RBFSpec)
+    adaptation: Literal["sigma", "sigma-prior", "e-mod", "projection", "dead-zone"] = "sigma"
+    prior_bound: GainPair | None = None
+    projection_tolerance: Fraction = 0.2
+    dead_zone: GainPair = Field(default_factory=lambda: [0.01, 0.01])
+    robust: Literal["tanh", "capped-slope"] = "tanh"
+    slope_max: Gain = 50.0
+    compensation_filter: DurationOrZero = 0.0
 
     @property
     def compensates(self) -> bool:
         return self.attack_compensation
+
+    @model_validator(mode="after")
+    def _law_has_its_prior(self):
+        if self.adaptation in PRIOR_LAWS and self.prior_bound is None:
+            raise ValueError(
+                f"adaptation = {self.adaptation!r} needs prior_bound = [a_v, a_w], the attack "
+                "bound you assume on the leader's v [m/s] and omega [rad/s]"
+            )
+        return self
+
+    def adaptation_law(self) -> adapt.AdaptationLaw:
+        if self.adaptation in PRIOR_LAWS:
+            assert self.prior_bound is not None  # _law_has_its_prior
+            prior = leaf(self.prior_bound)
+        match self.adaptation:
+            case "sigma-prior":
+                return adapt.SigmaToPrior(prior)
+            case "e-mod":
+                return adapt.EModification(prior)
+            case "projection":
+                return adapt.Projection(prior, leaf(self.projection_tolerance))
+            case "dead-zone":
+                return adapt.DeadZone(leaf(self.dead_zone))
+        return adapt.SigmaModification()
+
+    def robust_term(self) -> adapt.RobustTerm:
+        if self.robust == "capped-slope":
+            return adapt.CappedSlope(leaf(self.slope_max))
+        return adapt.PaperTanh()
 
 
 def build_secure(spec: SecureSpec) -> FollowerController:
     gains = SecureGains(
         **{k: leaf(getattr(spec, k)) for k in SECURE_GAINS}, filter_time=leaf(spec.filter_time)
     )
-    return SecureController(gains, spec.rbf.build(), attack_compensation=spec.compensates)
+    filtered = spec.compensation_filter > 0 and spec.compensates
+    return SecureController(
+        gains,
+        spec.rbf.build(),
+        attack_compensation=spec.compensates,
+        adaptation=spec.adaptation_law(),
+        robust=spec.robust_term(),
+        compensation_filter=leaf(spec.compensation_filter) if filtered else None,
+    )
+
+
+class SecureHardenedSpec(SecureSpec):
+    """The secure controller with the remedies docs/hardening.md recommends (its evaluation:
+    docs/findings.md, section 4): a_hat projected onto [0, prior_bound] (Lavretsky-Gibson), a
+    robust term whose slope stays below slope_max = 100 1/s (eps = 0.001, so that slope_max
+    and not eps sets it), and a torque loop three times as fast (k4 = 15, by the rule of
+    docs/hardening.md). Everything else is the paper's. prior_bound defaults to [1.2, 1.2]:
+    the paper's attack bound (|sin|, |cos| <= 1) with a 20 % margin, an assumption of the
+    designer as sliding-mode's rho is; give the bound of your own attack model."""
+
+    kind: Literal["secure-hardened"] = "secure-hardened"  # type: ignore[assignment]
+    k4: Gain = 15.0
+    eps: Gain = 0.001
+    adaptation: Literal["sigma", "sigma-prior", "e-mod", "projection", "dead-zone"] = "projection"
+    prior_bound: GainPair | None = Field(default_factory=lambda: [1.2, 1.2])
+    robust: Literal["tanh", "capped-slope"] = "capped-slope"
+    slope_max: Gain = 100.0
 
 
 class DscRbfnSpec(SecureSpec):
@@ -226,6 +302,7 @@ def build_sliding_mode(spec: SlidingModeSpec) -> FollowerController:
 
 for _kind, _impl, _spec, _build in (
     ("secure", SecureController, SecureSpec, build_secure),
+    ("secure-hardened", SecureController, SecureHardenedSpec, build_secure),
     ("dsc-rbfn", SecureController, DscRbfnSpec, build_secure),
     ("kinematic", KinematicController, KinematicSpec, build_kinematic),
     ("exact-model", ExactModelController, ExactModelSpec, build_exact_model),

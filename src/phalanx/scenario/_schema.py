@@ -670,19 +670,26 @@ class Scenario(Strict):
         if factor is None:
             return []
         followers = [r for r in self.robots if r.id != self.leader.robot]
+        taus: dict[str, float] = {}
         try:  # a kind without a filter_time declares no time constant to check
-            taus = [min(getattr(self.controller_for(r.id), "filter_time", [math.inf]))
-                    for r in followers]  # fmt: skip
+            for r in followers:
+                spec = self.controller_for(r.id)
+                taus["filter_time"] = min(taus.get("filter_time", math.inf),
+                                          *getattr(spec, "filter_time", [math.inf]))  # fmt: skip
+                lowpass = getattr(spec, "compensation_filter", 0.0)  # secure: 0 = no filter
+                if lowpass > 0.0:
+                    taus["compensation_filter"] = min(taus.get("compensation_filter", lowpass),
+                                                      lowpass)  # fmt: skip
         except pydantic.ValidationError:
             return []  # reported as a controller problem
-        tau = min(taus, default=math.inf)
+        name, tau = min(taus.items(), key=lambda kv: kv[1], default=("filter_time", math.inf))
         if self.sim.dt > factor * tau:
             return [
                 (
                     "sim.dt",
                     f"{self.sim.dt:g} s is too large for the fixed-step solver "
                     f"{self.sim.solver!r}: it must be at most {factor:g} x the smallest "
-                    f"controller filter_time ({tau:g} s), i.e. {factor * tau:g} s",
+                    f"controller {name} ({tau:g} s), i.e. {factor * tau:g} s",
                 )
             ]
         return []
