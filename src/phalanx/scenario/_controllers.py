@@ -74,7 +74,6 @@ class RBFSpec(Strict):
 Pair = Annotated[list[Duration], Field(min_length=2, max_length=2)]
 GainPair = Annotated[list[Gain], Field(min_length=2, max_length=2)]
 
-ADAPTATION_LAWS = ("sigma", "sigma-prior", "e-mod", "projection", "dead-zone")
 PRIOR_LAWS = ("sigma-prior", "e-mod", "projection")  # the laws that need `prior_bound`
 
 
