@@ -17,6 +17,7 @@ nav:
   - Equations to code: equations.md
   - Conventions: conventions.md
   - Hardening the secure controller: hardening.md
+  - Worst-case attacks: attacks.md
   - Findings: findings.md
   - API reference: api.md
 plugins:

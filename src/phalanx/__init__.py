@@ -18,6 +18,9 @@ from typing import TYPE_CHECKING
 
 __all__ = [
     "AnimationError",
+    "AttackError",
+    "AttackSynthesis",
+    "AttackTrace",
     "BuiltScenario",
     "Comparison",
     "ControllerSignals",
@@ -68,10 +71,14 @@ __all__ = [
     "simulate",
     "solve_chunk",
     "summarize_sweep",
+    "synthesize_attack",
 ]
 
 _LAZY = {  # public name -> (private module, name there); imported on first use
     "AnimationError": ("._errors", "AnimationError"),
+    "AttackError": ("._errors", "AttackError"),
+    "AttackSynthesis": (".attack._synthesize", "AttackSynthesis"),
+    "AttackTrace": (".attack._objective", "Trace"),
     "BuiltScenario": (".scenario._build", "BuiltScenario"),
     "Comparison": (".sweep._compare", "Comparison"),
     "ControllerSignals": (".control._base", "ControllerSignals"),
@@ -121,6 +128,7 @@ _LAZY = {  # public name -> (private module, name there); imported on first use
     "simulate": ("._simulation", "simulate"),
     "solve_chunk": ("._simulation", "solve_chunk"),
     "summarize_sweep": (".sweep._summary", "summarize_sweep"),
+    "synthesize_attack": (".attack._synthesize", "synthesize_attack"),
 }
 
 
@@ -145,6 +153,7 @@ if TYPE_CHECKING:
     from ._config import enable_compilation_cache
     from ._errors import (
         AnimationError,
+        AttackError,
         PhalanxError,
         PlotError,
         PluginError,
@@ -167,6 +176,8 @@ if TYPE_CHECKING:
     from ._signals import Signal
     from ._simulation import build, simulate, solve_chunk
     from .analysis._metrics import MetricWarning, Window, metrics
+    from .attack._objective import Trace as AttackTrace
+    from .attack._synthesize import AttackSynthesis, synthesize_attack
     from .control._base import ControllerSignals, FollowerController, Measurement, Oracle
     from .io._animate import write_animation as animate
     from .io._results import open_result, save

@@ -70,6 +70,11 @@ class PlotError(PhalanxError):
     """A figure that cannot be drawn as asked (e.g. the wrong number of axes)."""
 
 
+class AttackError(PhalanxError):
+    """An attack synthesis that cannot be set up as asked (reach, budget, objective, options)
+    or resumed (`phalanx attack --resume` of another problem)."""
+
+
 class PluginError(PhalanxError):
     """A controller, plant or signal kind that cannot be registered or loaded."""
 

@@ -14,6 +14,7 @@ import abc
 import math
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import Array
@@ -194,6 +195,58 @@ class MultiSine(Signal):
 
     def breakpoints(self):
         return []
+
+
+class CubicBSpline(Signal):
+    """A uniform cubic B-spline through `values` (control points), knots every `knot_spacing`
+    seconds from `start`, optionally squashed: gain * bound * tanh(s(t) / bound), so that
+    |a(t)| < gain * bound at every t (what attack synthesis writes, attack/). With control
+    points c_0 .. c_{n-1} it covers [start, start + (n - 3) knot_spacing]; on the segment
+    u = (t - start) / h in [i, i + 1)
+
+        s(t) = sum_{j=0..3} c_{i+j} b_j(u - i),   b = ((1-f)^3, 3f^3 - 6f^2 + 4,
+                                                       -3f^3 + 3f^2 + 3f + 1, f^3) / 6,
+
+    twice continuously differentiable across knots (so knots are not discontinuities). A large
+    |s| saturates tanh: the squashed spline approaches a bang-bang signal."""
+
+    values: Array
+    knot_spacing: Array
+    bound: Array  # inf: no squash
+    gain: Array
+    start: Array
+    end: Array
+
+    def __init__(self, values, knot_spacing, start, end, bound=np.inf, gain=1.0):
+        values = _arr(values)
+        if values.ndim != 1 or values.shape[0] < 4:
+            raise ValueError("a cubic B-spline needs at least 4 control points")
+        self.values, self.knot_spacing = values, _arr(knot_spacing)
+        self.bound, self.gain = _arr(bound), _arr(gain)
+        self.start, self.end = _arr(start), _arr(end)
+
+    def raw(self, t: Array) -> Array:
+        """s(t), the spline before the squash (extrapolated by the end segments outside)."""
+        n = self.values.shape[0]
+        u = (t - self.start) / self.knot_spacing
+        i = jnp.clip(jnp.floor(u), 0, n - 4)
+        f = u - i
+        c = jax.lax.dynamic_slice(self.values, (i.astype(jnp.int32),), (4,))
+        g = 1.0 - f
+        f2 = f * f
+        b = jnp.stack(
+            [g * g * g, (3.0 * f - 6.0) * f2 + 4.0, ((-3.0 * f + 3.0) * f + 3.0) * f + 1.0, f2 * f]
+        )
+        return jnp.sum(c * b) / 6.0
+
+    def active_value(self, t):
+        s = self.raw(t)
+        finite = jnp.isfinite(self.bound)
+        bound = jnp.where(finite, self.bound, 1.0)  # no inf inside tanh: its gradient is NaN
+        return self.gain * jnp.where(finite, bound * jnp.tanh(s / bound), s)
+
+    def breakpoints(self):
+        return []  # C2 across knots; the window edges are the only jumps
 
 
 def smoothstep(s: Array) -> Array:

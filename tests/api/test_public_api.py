@@ -17,6 +17,9 @@ from .plugin_env import plugin_env
 
 PUBLIC = [
     "AnimationError",
+    "AttackError",
+    "AttackSynthesis",
+    "AttackTrace",
     "BuiltScenario",
     "Comparison",
     "ControllerSignals",
@@ -67,6 +70,7 @@ PUBLIC = [
     "simulate",
     "solve_chunk",
     "summarize_sweep",
+    "synthesize_attack",
 ]
 
 

@@ -647,6 +647,15 @@ def _register_report_command() -> None:
 _register_report_command()
 
 
+def _register_attack_command() -> None:
+    from ._attack import register
+
+    register(app)
+
+
+_register_attack_command()
+
+
 def main() -> None:
     """The console script: the app, and the last guard for what escapes typer itself (each
     command has its own, cli/_common.py: reports_errors)."""

@@ -14,7 +14,16 @@ from typing import Annotated, Literal
 from pydantic import Field, model_validator
 
 from .. import _registry
-from .._signals import Constant, MultiSine, Pulses, PulseTrain, Ramp, Signal, Sinusoid
+from .._signals import (
+    Constant,
+    CubicBSpline,
+    MultiSine,
+    Pulses,
+    PulseTrain,
+    Ramp,
+    Signal,
+    Sinusoid,
+)
 from ._kinds import SignalTable
 from ._types import (
     Angle,
@@ -145,6 +154,34 @@ class RandomSignal(SignalTable):
     components: Annotated[int, Field(gt=0, le=1000)] = 8
 
 
+class SplineSignal(SignalTable):
+    """A uniform cubic B-spline through `values` with knots every `knot_spacing` seconds from
+    `start`, optionally squashed to gain * bound * tanh(s / bound); what `phalanx attack`
+    writes (phalanx/_signals.CubicBSpline). n values cover [start, start + (n - 3) spacing];
+    `end` defaults to that and may not lie beyond it."""
+
+    kind: Literal["spline"]
+    knot_spacing: Annotated[Duration, Field(description="[s]")]
+    values: Annotated[list[Finite], Field(min_length=4)]
+    start: Instant
+    bound: Bound | None = None
+    gain: Annotated[Finite, Field(ge=0.0, le=1.0)] = 1.0
+
+    @model_validator(mode="after")
+    def _covered(self):
+        covered = self.covered_until
+        if math.isfinite(self.end) and self.end > covered + 1e-12 * max(1.0, abs(covered)):
+            raise ValueError(
+                f"end ({self.end}) lies beyond what {len(self.values)} values cover "
+                f"({covered} = start + (n - 3) knot_spacing)"
+            )
+        return self
+
+    @property
+    def covered_until(self) -> float:
+        return self.start + (len(self.values) - 3) * self.knot_spacing
+
+
 def _window(spec: SignalTable) -> dict:
     return dict(start=spec.start, end=spec.end)
 
@@ -177,6 +214,14 @@ def build_multisine(spec: MultiSineSignal, t_final: float) -> Signal:
     return MultiSine(spec.amplitudes, spec.frequencies, spec.phases, **_window(spec))
 
 
+def build_spline(spec: SplineSignal, t_final: float) -> Signal:
+    bound = math.inf if spec.bound is None else spec.bound
+    end = min(spec.end, spec.covered_until)
+    return CubicBSpline(
+        spec.values, spec.knot_spacing, spec.start, end, bound=bound, gain=spec.gain
+    )
+
+
 def build_random(spec: RandomSignal, t_final: float) -> Signal:
     raise ValueError("a `random` signal must be resolved (drawn) before it is built")
 
@@ -190,6 +235,7 @@ for _kind, _impl, _spec, _build in (
     ("pulses", Pulses, PulseSignal, build_pulses),
     ("pulse_train", PulseTrain, PulseTrainSignal, build_pulse_train),
     ("multisine", MultiSine, MultiSineSignal, build_multisine),
+    ("spline", CubicBSpline, SplineSignal, build_spline),
     ("random", MultiSine, RandomSignal, build_random),
 ):
     _registry.signals.register(_kind, _impl, _spec, _build, origin="phalanx")

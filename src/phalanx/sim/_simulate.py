@@ -44,6 +44,9 @@ class SolverSettings:
     segment: float = 4.0  # [s] chunk length for progress and partial results (plus a chunk
     # boundary at every discontinuity); fixed in simulated time, so a run's first T seconds do
     # not depend on t_final
+    checkpoints: int | None = None  # reverse mode: solver states kept per chunk (diffrax's
+    # RecursiveCheckpointAdjoint; None: log(max_steps), recomputing O(n log n) steps). Enough
+    # for every step of a chunk makes a gradient one forward and one backward sweep (attack/)
 
 
 def _f64(x) -> np.ndarray:
@@ -123,7 +126,7 @@ def _event_fn(guards: Guards):
 class ChunkOutput(NamedTuple):
     """One chunk's solve: the samples, the last state, and how the solve ended."""
 
-    record: Record  # leaves (samples, ...)
+    record: Any  # a Record, leaves (samples, ...) (solve_chunk_saving: what `save` returns)
     final: FleetState  # the state at t_end
     # arrays of a solve (numpy after jax.device_get); numpy arrays and ints in the probe of
     # `failed_at_start`
@@ -146,6 +149,10 @@ def _rms_norm(x: Array) -> Array:
     return jnp.sqrt(jnp.mean(x * x))
 
 
+def _full_record(loop: ClosedLoop, t: Array, y: FleetState) -> Record:
+    return loop.record(t, y)
+
+
 @eqx.filter_jit
 def solve_chunk(loop, y0, t0, t1, ts, settings, guards) -> ChunkOutput:
     """Integrate over one chunk [t0, t1] that contains no discontinuity of the vector field.
@@ -158,6 +165,19 @@ def solve_chunk(loop, y0, t0, t1, ts, settings, guards) -> ChunkOutput:
     The solver sees the state as one flat vector: on a pytree, every stage of a Runge-Kutta step
     would update each leaf separately, and on XLA's CPU backend each update is a kernel of its own.
     """
+    return _solve(loop, y0, t0, t1, ts, settings, guards, _full_record)
+
+
+@eqx.filter_jit
+def solve_chunk_saving(loop, y0, t0, t1, ts, settings, guards, save) -> ChunkOutput:
+    """`solve_chunk` recording `save(loop, t, y)` (a module-level function: it is static) at
+    `ts` instead of the whole Record. In reverse mode the output buffer is part of every
+    checkpointed solver state, so a gradient that needs only the errors should save only them
+    (attack/_rollout.py)."""
+    return _solve(loop, y0, t0, t1, ts, settings, guards, save)
+
+
+def _solve(loop, y0, t0, t1, ts, settings, guards, save) -> ChunkOutput:
     flat0, unflatten = ravel_pytree(y0)
     term = diffrax.ODETerm(lambda t, y, args: ravel_pytree(args.vector_field(t, unflatten(y)))[0])
     controller: diffrax.AbstractStepSizeController
@@ -168,7 +188,7 @@ def solve_chunk(loop, y0, t0, t1, ts, settings, guards) -> ChunkOutput:
         solver = FIXED_SOLVERS[settings.method]()
         controller = diffrax.ConstantStepSize()
     guard = _event_fn(guards)
-    save_fn = lambda t, y, args: args.record(t, unflatten(y))  # noqa: E731
+    save_fn = lambda t, y, args: save(args, t, unflatten(y))  # noqa: E731
     sol = diffrax.diffeqsolve(
         term,
         solver,
@@ -183,6 +203,7 @@ def solve_chunk(loop, y0, t0, t1, ts, settings, guards) -> ChunkOutput:
         stepsize_controller=controller,
         event=diffrax.Event(lambda t, y, args, **kw: guard(t, unflatten(y), args)),
         max_steps=settings.max_steps,
+        adjoint=diffrax.RecursiveCheckpointAdjoint(checkpoints=settings.checkpoints),
         throw=False,
     )
     record, final = sol.ys

@@ -1,0 +1,157 @@
+"""An attack synthesis problem: the scenario with the reach's channels as its attacks, the
+budget and basis that turn parameters z into admissible signals, the objective, and the
+differentiable rollout. Everything the optimiser and the comparisons evaluate goes through
+here, so they all score attacks the same way."""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from collections.abc import Callable
+from typing import Any
+
+import jax.numpy as jnp
+import numpy as np
+import xarray as xr
+from jax import Array
+
+from .._errors import AttackError
+from .._signals import Signal
+from ..scenario._build import BuiltScenario, build
+from ..scenario._schema import Scenario
+from ..sweep._compare import controller_table
+from ._basis import Basis
+from ._budget import Budget
+from ._objective import Objective, Trace, trace_of_dataset
+from ._reach import Reach
+from ._rollout import GradientOptions, Rollout, RunStatus
+
+
+def with_controller(scn: Scenario, kind: str) -> Scenario:
+    """`scn` with every follower on `kind` (the scenario's own gains for its own kind, the
+    kind's defaults for any other, as `phalanx compare` does)."""
+    changes: dict[str, Any] = {"controller": controller_table(scn, kind)}
+    for k, robot in enumerate(scn.robots):
+        if robot.controller:
+            changes[f"robots[{k}].controller"] = {}
+    return scn.replace(changes)
+
+
+def with_attack_tables(scn: Scenario, reach: Reach, tables: list[dict]) -> Scenario:
+    """`scn` whose attacks are exactly the reach's channels carrying `tables` (its own
+    attacks are replaced: the attacker's signals are the only false data)."""
+    attacks = []
+    for channel, table in zip(reach.channels, tables, strict=True):
+        entry: dict[str, Any] = {"transmitter": channel.transmitter, "field": channel.field}
+        if channel.receiver is not None:
+            entry["receiver"] = channel.receiver
+        entry["signal"] = table
+        attacks.append(entry)
+    return scn.replace({"attacks": attacks})
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class AttackProblem:
+    original: Scenario  # the scenario as given (resolved), its own attacks
+    base: Scenario  # resolved, its attacks the reach's channels (placeholder signals)
+    built: BuiltScenario
+    reach: Reach
+    budget: Budget
+    basis: Basis
+    objective: Objective
+    rollout: Rollout  # differentiated settings (checkpoints)
+    forward: Rollout  # the scenario's own settings
+
+    @classmethod
+    def create(
+        cls,
+        scn: Scenario,
+        reach: Reach,
+        budget: Budget,
+        basis: Basis,
+        objective_fn: Callable[[BuiltScenario], Objective],
+        gradient: GradientOptions,
+    ) -> AttackProblem:
+        basis.check(budget)
+        z0 = np.zeros((len(reach.channels), basis.n_params(reach)))
+        signals = basis.signals(jnp.asarray(z0), reach, budget)
+        original = scn.resolved()
+        base = with_attack_tables(original, reach, [basis.table(s) for s in signals])
+        built = build(base)
+        objective = objective_fn(built)
+        custom = objective.name == "custom"
+        rollout = Rollout(built, reach, gradient, full_trace=custom)
+        forward = Rollout(built, reach, None, full_trace=custom)
+        return cls(original, base, built, reach, budget, basis, objective, rollout, forward)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return len(self.reach.channels), self.basis.n_params(self.reach)
+
+    def signals(self, z: Array | np.ndarray) -> tuple[Signal, ...]:
+        return self.basis.signals(jnp.asarray(z), self.reach, self.budget)
+
+    def scenario(self, z: np.ndarray, description: str | None = None) -> Scenario:
+        """The complete scenario of the attack z (what attack.toml holds)."""
+        tables = [self.basis.table(s) for s in self.signals(z)]
+        scn = with_attack_tables(self.base, self.reach, tables)
+        if description is not None:
+            scn = scn.replace({"description": description})
+        return scn
+
+    def loss_and_grad(self, z: Array) -> tuple[Array, Array, RunStatus, Trace]:
+        """(-sense x objective: what the optimiser minimises, its gradient in z, how the run
+        ended, the trace)."""
+        sense = self.objective.sense
+        value, grad, status, trace = self.rollout.value_and_grad(
+            jnp.asarray(z), self.signals, lambda tr: -sense * self.objective(tr)
+        )
+        return value, grad, status, trace
+
+    def evaluate_signals(self, signals: tuple[Signal, ...]) -> tuple[float, RunStatus, Trace]:
+        """The objective of any signals on the reach's channels (forward only)."""
+        trace, status = self.forward(signals)
+        return float(self.objective(trace)), status, trace
+
+    def scenario_of_tables(self, tables: list[dict]) -> Scenario:
+        """The base scenario with these signal tables on the reach's channels."""
+        return with_attack_tables(self.base, self.reach, tables)
+
+    def replay(self, scn: Scenario) -> tuple[float | None, xr.Dataset, str | None]:
+        """The objective of a complete scenario, simulated as `phalanx run` does: (value, its
+        Dataset, the failure if the run stopped early (value None then))."""
+        from .._errors import SimulationError
+        from .._simulation import simulate
+
+        try:
+            ds = simulate(scn)
+        except SimulationError as exc:
+            return None, exc.dataset, str(exc)
+        return float(self.objective(trace_of_dataset(ds))), ds, None
+
+    def fingerprint(self, options: dict) -> str:
+        """A hash of everything that defines the problem (a resume must match it)."""
+        payload = json.dumps(
+            {
+                "scenario": self.base.to_toml(),
+                "reach": dataclasses.asdict(self.reach),
+                "budget": {
+                    **dataclasses.asdict(self.budget),
+                    "amplitude": dict(self.budget.amplitude),
+                },
+                "basis": [self.basis.name, dataclasses.asdict(self.basis)],
+                "objective": {
+                    k: v for k, v in dataclasses.asdict(self.objective).items() if k != "fn"
+                },
+                "options": options,
+            },
+            sort_keys=True,
+            default=str,
+        )
+        return hashlib.sha256(payload.encode()).hexdigest()[:16]
+
+
+def check_custom(objective: Objective) -> None:
+    if objective.name == "custom" and objective.fn is None:
+        raise AttackError("objective: a custom objective needs a function")

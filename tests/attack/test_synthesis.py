@@ -1,0 +1,152 @@
+"""The synthesis on a short horizon: gradients of every objective with respect to the attack
+parameters equal central finite differences, the found attack replays with the same objective,
+an interrupted synthesis resumes to the same history, and the command line writes what it
+promises (or refuses bad input in one line).
+
+Fixed steps (rk4) make the run the same smooth function of z for every z, so the gradient and
+the finite difference agree to the difference's accuracy (tests/sim/test_gradients.py)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import xarray as xr
+
+import phalanx as px
+from phalanx.attack._objective import make_objective, trace_of_dataset
+from phalanx.attack._synthesize import OptimiserOptions, optimise, setup_problem
+
+pytestmark = pytest.mark.slow  # reverse-mode compilation through diffrax: ~1-2 min
+
+jax.config.update("jax_enable_x64", True)
+T = 0.4
+OVERRIDES = {"sim.t_final": T, "controller.rbf.levels": [-1.0, 1.0], "sim.solver": "rk4",
+             "sim.dt": 2e-3, "sim.sample_rate": 50.0}  # fmt: skip
+SET = [f"--set={k}={v!r}" if isinstance(v, str) else f"--set={k}={v}" for k, v in OVERRIDES.items()]
+
+
+@pytest.fixture(scope="module")
+def problem():
+    scn = px.load_scenario("paper-sine", set=OVERRIDES)
+    return setup_problem(scn, objective_window=(0.1, T), knot_spacing=0.1)
+
+
+def _score(problem, z):
+    trace, _ = problem.rollout(problem.signals(z))
+    return problem.objective(trace)
+
+
+@pytest.mark.parametrize("name", ["rms_e1", "rms_e2", "ise_e1", "max_e1", "exit_time"])
+def test_gradient_equals_central_finite_differences(problem, name):
+    trace, _ = problem.rollout(problem.signals(jnp.zeros(problem.shape)))
+    options = {}
+    if name == "exit_time":  # a band the errors cross inside the window, a soft sigmoid
+        e = np.max(np.abs(np.asarray(trace.e1)), axis=1)
+        band = float(np.median(e[5:]))
+        options = {"band": band, "softness": 0.2 * band}
+    objective = make_objective(name, 0.1, T, **options)
+    p = dataclasses.replace(problem, objective=objective)
+    rng = np.random.default_rng(3)
+    z = jnp.asarray(rng.normal(0.0, 0.5, p.shape))
+    d = jnp.asarray(rng.normal(0.0, 1.0, p.shape))
+    _, grad, status, _ = p.loss_and_grad(z)
+    assert bool(np.all(np.asarray(status.successful)))
+    directional = float(jnp.sum(grad * d)) * -objective.sense  # loss = -sense x objective
+    h = 1e-5
+    fd = float(_score(p, z + h * d) - _score(p, z - h * d)) / (2 * h)
+    assert abs(fd) > 1e-8  # the attack matters, so the comparison means something
+    assert directional == pytest.approx(fd, rel=1e-5)
+
+
+def test_synthesis_replays_and_resumes_to_the_same_history(problem, tmp_path):
+    options = OptimiserOptions(iterations=3, restarts=2, seed=5)
+    full = optimise(problem, options, checkpoint=tmp_path / "full.nc")
+    # the found attack is a complete scenario that a plain run scores the same
+    path = tmp_path / "attack.toml"
+    path.write_text(full.to_toml())
+    replay = px.simulate(px.load_scenario(path))
+    value = float(problem.objective(trace_of_dataset(replay)))
+    assert full.value is not None and value == pytest.approx(full.value, rel=1e-9, abs=0.0)
+    assert full.value >= np.nanmax(full.history.objective.values) * (1 - 1e-3)
+    assert full.evaluations == 6
+
+    class Stop(Exception):
+        pass
+
+    def stop_after_four(it):
+        if it.restart == 1 and it.iteration == 0:
+            raise Stop
+
+    with pytest.raises(Stop):
+        optimise(problem, options, checkpoint=tmp_path / "cut.nc", on_iteration=stop_after_four)
+    cut = xr.open_dataset(tmp_path / "cut.nc", engine="h5netcdf").load()
+    assert list(cut.iterations_done.values) == [3, 1]
+    resumed = optimise(problem, options, checkpoint=tmp_path / "cut.nc", resume=True)
+    for var in ("objective", "gradient_norm", "best_z", "z"):
+        np.testing.assert_array_equal(resumed.history[var].values, full.history[var].values)
+    assert resumed.value == full.value
+    # a checkpoint of another problem is refused
+    other = OptimiserOptions(iterations=3, restarts=2, seed=6)
+    with pytest.raises(px.AttackError, match="another problem"):
+        optimise(problem, other, checkpoint=tmp_path / "cut.nc", resume=True)
+
+
+def test_the_command_writes_a_replayable_attack(tmp_path):
+    from typer.testing import CliRunner
+
+    from phalanx.cli._commands import app
+
+    runner = CliRunner()
+    out = tmp_path / "worst"
+    args = ["attack", "paper-sine", "--out", str(out), *SET, "--objective-window", f"0.1:{T}",
+            "--knot-spacing", "0.1", "--iterations", "2", "--restarts", "1",
+            "--sine-frequencies", "2", "--sine-phases", "2", "-q"]  # fmt: skip
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, (result.output, result.exception)
+    names = ("attack.toml", "attack.nc", "report.md", "secure/fig_attack.png",
+             "secure/fig_errors.png", "secure/fig_history.png", "secure/checkpoint.nc")  # fmt: skip
+    for name in names:
+        assert (out / name).is_file(), name
+    report = (out / "report.md").read_text()
+    for row in ("found (synthesis)", "best sinusoid", "random search", "scenario's attack"):
+        assert f"| secure | {row} |" in report
+    history = xr.open_dataset(out / "attack.nc", engine="h5netcdf")
+    run = runner.invoke(app, ["run", str(out / "attack.toml"), "--out", str(tmp_path / "replay"),
+                              "--lossless", "--no-figures", "-q"])  # fmt: skip
+    assert run.exit_code == 0, run.output
+    ds = px.open_result(tmp_path / "replay" / "result.nc")
+    value = float(make_objective("rms_e1", 0.1, T)(trace_of_dataset(ds)))
+    assert value == pytest.approx(float(history.attrs["value"]), rel=1e-9, abs=0.0)
+    # --resume continues the checkpoint: nothing is left to do, the same attack comes out
+    again = runner.invoke(app, [*args, "--resume"])
+    assert again.exit_code == 0, again.output
+    assert (out / "attack.toml").read_text() == (out / "secure" / "attack.toml").read_text()
+
+
+@pytest.mark.parametrize(
+    ("extra", "fragment"),
+    [
+        (["--budget", "v=-1"], "must be positive"),
+        (["--links", "9->4"], "no link 9 -> 4"),
+        (["--controllers", "secure,nope"], "unknown kind 'nope'"),
+        (["--objective", "rms"], "unknown 'rms'"),
+        (["--window", "5"], "is not 'T0:T1'"),
+        (["--follower", "0"], "not a follower"),
+        (["--iterations", "0"], "iterations = 0"),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_2(tmp_path, extra, fragment):
+    from typer.testing import CliRunner
+
+    from phalanx.cli._commands import app
+
+    result = CliRunner().invoke(app, ["attack", "paper-sine", "--out", str(tmp_path), *SET,
+                                      *extra])  # fmt: skip
+    assert result.exit_code == 2, (result.output, result.exception)
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), result.stderr
+    assert fragment in lines[0]
