@@ -36,6 +36,9 @@ class Budget:
                 "energy budget: the attack would be unbounded"
             )
 
+    def __hash__(self) -> int:  # a static argument of compiled programs (attack/_rollout.py)
+        return hash((tuple(self.amplitude.items()), self.energy, self.band))
+
     @property
     def fields(self) -> tuple[str, ...]:
         return tuple(self.amplitude)

@@ -51,6 +51,19 @@ def with_attack_tables(scn: Scenario, reach: Reach, tables: list[dict]) -> Scena
     return scn.replace({"attacks": attacks})
 
 
+@dataclasses.dataclass(frozen=True)
+class SignalMaker:
+    """z -> the attack signals; hashable by value, so that compiled programs that take it as a
+    static argument are shared by problems that differ only in their objective."""
+
+    basis: Basis
+    reach: Reach
+    budget: Budget
+
+    def __call__(self, z: Array) -> tuple[Signal, ...]:
+        return self.basis.signals(z, self.reach, self.budget)
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class AttackProblem:
     original: Scenario  # the scenario as given (resolved), its own attacks
@@ -89,8 +102,12 @@ class AttackProblem:
     def shape(self) -> tuple[int, int]:
         return len(self.reach.channels), self.basis.n_params(self.reach)
 
+    @property
+    def make_signals(self) -> SignalMaker:
+        return SignalMaker(self.basis, self.reach, self.budget)
+
     def signals(self, z: Array | np.ndarray) -> tuple[Signal, ...]:
-        return self.basis.signals(jnp.asarray(z), self.reach, self.budget)
+        return self.make_signals(jnp.asarray(z))
 
     def scenario(self, z: np.ndarray, description: str | None = None) -> Scenario:
         """The complete scenario of the attack z (what attack.toml holds)."""
@@ -105,7 +122,7 @@ class AttackProblem:
         ended, the trace)."""
         sense = self.objective.sense
         value, grad, status, trace = self.rollout.value_and_grad(
-            jnp.asarray(z), self.signals, lambda tr: -sense * self.objective(tr)
+            jnp.asarray(z), self.make_signals, lambda tr: -sense * self.objective(tr)
         )
         return value, grad, status, trace
 

@@ -27,7 +27,7 @@ from .._signals import Signal
 from ..network._attacks import FIELDS, LinkAttack, NetworkAttacks
 from ..scenario._build import BuiltScenario
 from ..sim._closed_loop import ClosedLoop, FleetState
-from ..sim._simulate import padded_times, plan_chunks, sample_times, solve_chunk_saving
+from ..sim._simulate import padded_times, plan_chunks, sample_times, solve_body, solve_chunk_saving
 from ._objective import Trace
 from ._reach import Reach
 
@@ -107,13 +107,7 @@ class Rollout:
         self.ts = sample_times(built.t_final, built.sample_rate)
 
     def loop_with(self, signals: tuple[Signal, ...]):
-        loop = self.built.loop
-        entries = tuple(
-            LinkAttack(e.receiver, e.field, signals[k])
-            for k, e in zip(self.owner, loop.attacks.entries, strict=True)
-        )
-        attacks = NetworkAttacks(entries, loop.attacks.n_followers)
-        return eqx.tree_at(lambda lp: lp.attacks, loop, attacks)
+        return with_signals(self.built.loop, tuple(self.owner), signals)
 
     def _chunks(self, loop):
         chunks = plan_chunks(self.ts, loop.discontinuities(), self.settings.segment)
@@ -168,16 +162,41 @@ class Rollout:
         dz = jnp.zeros_like(z)
         dy = jax.tree.map(jnp.zeros_like, starts[0])
         for k in reversed(range(len(chunks))):
-            chunk, n = chunks[k], len(chunks[k].samples)
-
-            def one_chunk(z, y, chunk=chunk, n=n):
-                out = self._solve(loop_of(z), y, chunk, width)
-                return tuple(leaf[:n] for leaf in out.record), out.final
-
-            _, vjp = jax.vjp(one_chunk, z, starts[k])
-            dz_k, dy = vjp((d_pieces[k], dy))
+            c = chunks[k]
+            pad = width - len(c.samples)  # the padding samples get no cotangent
+            d_record = tuple(jnp.pad(d, [(0, pad)] + [(0, 0)] * (d.ndim - 1)) for d in d_pieces[k])
+            dz_k, dy = _chunk_pullback(
+                self.built.loop, z, starts[k], jnp.asarray(c.t0), jnp.asarray(c.t1),
+                jnp.asarray(padded_times(self.ts, c, width)), (d_record, dy), self.settings,
+                self.built.guards, self.save, tuple(self.owner), make_signals,
+            )  # fmt: skip
             dz = dz + dz_k
         return value, dz, status, self._trace(pieces)
+
+
+def with_signals(loop, owner: tuple[int, ...], signals: tuple[Signal, ...]):
+    """`loop` whose attack entry i carries signals[owner[i]]."""
+    entries = tuple(
+        LinkAttack(e.receiver, e.field, signals[k])
+        for k, e in zip(owner, loop.attacks.entries, strict=True)
+    )
+    attacks = NetworkAttacks(entries, loop.attacks.n_followers)
+    return eqx.tree_at(lambda lp: lp.attacks, loop, attacks)
+
+
+@eqx.filter_jit
+def _chunk_pullback(loop, z, y, t0, t1, ts, cotangent, settings, guards, save, owner, make_signals):
+    """The cotangents of (z, the chunk's initial state) from those of its record and final
+    state: one compiled program for every chunk (times are arguments, not constants), so a
+    run's 40 chunks are traced and compiled once, not once each."""
+
+    def one_chunk(z, y):
+        out = solve_body(with_signals(loop, owner, make_signals(z)), y, t0, t1, ts, settings,
+                     guards, save)  # fmt: skip
+        return tuple(out.record), out.final
+
+    _, vjp = jax.vjp(one_chunk, z, y)
+    return vjp(cotangent)
 
 
 def first_failure(status: RunStatus, ts: np.ndarray) -> float | None:

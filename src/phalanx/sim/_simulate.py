@@ -165,7 +165,7 @@ def solve_chunk(loop, y0, t0, t1, ts, settings, guards) -> ChunkOutput:
     The solver sees the state as one flat vector: on a pytree, every stage of a Runge-Kutta step
     would update each leaf separately, and on XLA's CPU backend each update is a kernel of its own.
     """
-    return _solve(loop, y0, t0, t1, ts, settings, guards, _full_record)
+    return solve_body(loop, y0, t0, t1, ts, settings, guards, _full_record)
 
 
 @eqx.filter_jit
@@ -174,10 +174,11 @@ def solve_chunk_saving(loop, y0, t0, t1, ts, settings, guards, save) -> ChunkOut
     `ts` instead of the whole Record. In reverse mode the output buffer is part of every
     checkpointed solver state, so a gradient that needs only the errors should save only them
     (attack/_rollout.py)."""
-    return _solve(loop, y0, t0, t1, ts, settings, guards, save)
+    return solve_body(loop, y0, t0, t1, ts, settings, guards, save)
 
 
-def _solve(loop, y0, t0, t1, ts, settings, guards, save) -> ChunkOutput:
+def solve_body(loop, y0, t0, t1, ts, settings, guards, save) -> ChunkOutput:
+    """The traceable body of the two (for a caller that compiles a larger program around it)."""
     flat0, unflatten = ravel_pytree(y0)
     term = diffrax.ODETerm(lambda t, y, args: ravel_pytree(args.vector_field(t, unflatten(y)))[0])
     controller: diffrax.AbstractStepSizeController
