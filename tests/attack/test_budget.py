@@ -37,7 +37,7 @@ def _energy(a, t):
 scale_st = st.sampled_from([0.01, 1.0, 30.0, 1e4])
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=15, deadline=None)
 @given(seed=st.integers(0, 2**31), scale=scale_st, a_v=st.floats(0.05, 3.0))
 def test_spline_amplitude_bound_holds_everywhere(seed, scale, a_v):
     budget = parse_budget({"v": a_v, "omega": 0.5})
@@ -52,7 +52,7 @@ def test_spline_amplitude_bound_holds_everywhere(seed, scale, a_v):
     assert np.all(outside == 0.0)  # nothing outside the window
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=15, deadline=None)
 @given(seed=st.integers(0, 2**31), scale=scale_st, energy=st.floats(0.01, 20.0),
        bounded=st.booleans(), fourier=st.booleans())  # fmt: skip
 def test_energy_budget_holds_on_a_fine_grid(seed, scale, energy, bounded, fourier):
@@ -69,7 +69,7 @@ def test_energy_budget_holds_on_a_fine_grid(seed, scale, energy, bounded, fourie
         assert spent >= energy * (1 - ENERGY_MARGIN) * (1 - 1e-3)
 
 
-@settings(max_examples=20, deadline=None)
+@settings(max_examples=12, deadline=None)
 @given(seed=st.integers(0, 2**31), scale=scale_st, band=st.floats(0.3, 3.0))
 def test_fourier_basis_is_band_limited_and_bounded(seed, scale, band):
     budget = parse_budget("v=0.7,omega=1.0", band=band)

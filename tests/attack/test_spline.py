@@ -110,3 +110,28 @@ def test_bad_spline_tables_are_refused_with_their_key(change, fragment):
         )
     assert "attacks[0].signal" in str(info.value)
     assert fragment in str(info.value)
+
+
+def test_fit_warm_starts_close_to_a_target_attack():
+    """SplineBasis.fit: the z whose squashed spline follows a sinusoid (the warm start from the
+    best sinusoid of the grid) to within a few per cent of the bound."""
+    from phalanx._signals import Sinusoid
+    from phalanx.attack._basis import SplineBasis
+    from phalanx.attack._budget import parse_budget
+    from phalanx.attack._reach import make_reach
+
+    scn = px.load_scenario("paper-sine", set={"sim.t_final": 10.0})
+    budget = parse_budget("v=1.0,omega=0.5")
+    reach = make_reach(scn, budget.fields, window=(0.0, 10.0))
+    basis = SplineBasis(0.25)
+    targets = tuple(
+        Sinusoid(0.9 * budget.amplitude[c.field], 0.3, phase=1.0, start=0.0, end=10.0)
+        for c in reach.channels
+    )
+    with jax.enable_x64(True):
+        z = basis.fit(targets, reach, budget)
+        fitted = basis.signals(jnp.asarray(z), reach, budget)
+        t = jnp.linspace(0.0, 10.0, 2001)[:-1]
+        for got, want, c in zip(fitted, targets, reach.channels, strict=True):
+            err = np.max(np.abs(np.asarray(jax.vmap(got)(t)) - np.asarray(jax.vmap(want)(t))))
+            assert err <= 0.03 * budget.amplitude[c.field]

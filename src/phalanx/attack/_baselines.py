@@ -28,6 +28,8 @@ class Baseline:
     broke_at: float | None
     detail: str  # e.g. the best sinusoid's frequency and phase
     values: np.ndarray  # every candidate's objective (nan where the run broke)
+    frequency: float = math.nan  # the best sinusoid's [Hz]
+    phase: float = math.nan  # [rad]
 
 
 def sinusoid_amplitudes(problem: AttackProblem) -> list[float]:
@@ -99,6 +101,8 @@ def best_sinusoid(
         f"{freqs[i]:.3g} Hz, phase {phis[j]:.3g} rad (grid {frequencies} x {phases}, "
         f"{lo:g}-{hi:g} Hz)",
         values,
+        float(freqs[i]),
+        float(phis[j]),
     )
 
 

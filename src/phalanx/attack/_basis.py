@@ -74,7 +74,7 @@ def _reference_level(reach: Reach, budget: Budget, field: str) -> float:
 
 @dataclasses.dataclass(frozen=True)
 class SplineBasis:
-    knot_spacing: float = 0.25  # [s] requested; shortened so knots tile the window exactly
+    knot_spacing: float = 0.05  # [s] requested; shortened so knots tile the window exactly
 
     name = "spline"
 
@@ -102,6 +102,26 @@ class SplineBasis:
 
     def quadrature(self, reach: Reach) -> tuple[np.ndarray, np.ndarray]:
         return quadrature_grid(reach.t_start, reach.t_end, self.layout(reach)[0])
+
+    def fit(self, signals: tuple[Signal, ...], reach: Reach, budget: Budget) -> np.ndarray:
+        """The z whose attack is closest to `signals` (a warm start): least squares of the
+        spline s on the target's pre-image a_max atanh(a / a_max), the target held to 95 % of
+        the bound so that the pre-image stays finite."""
+        import jax
+        from scipy.interpolate import BSpline
+
+        h, n = self.layout(reach)
+        t = np.linspace(reach.t_start, reach.t_end, 8 * (n - 3) + 1)[:-1]
+        knots = reach.t_start + h * (np.arange(n + 4) - 3.0)
+        design = BSpline.design_matrix(t, knots, 3).toarray()
+        rows = []
+        for sig, channel in zip(signals, reach.channels, strict=True):
+            a = np.asarray(jax.vmap(sig)(jnp.asarray(t)))
+            a_max = budget.amplitude[channel.field]
+            level = _reference_level(reach, budget, channel.field)
+            raw = a if a_max is None else a_max * np.arctanh(np.clip(a / a_max, -0.95, 0.95))
+            rows.append(np.linalg.lstsq(design, raw / level, rcond=None)[0])
+        return np.stack(rows)
 
     def signals(self, z: Array, reach: Reach, budget: Budget) -> tuple[Signal, ...]:
         h, _ = self.layout(reach)

@@ -128,10 +128,14 @@ def _save(fig, path: Path, atomic_path) -> Path:
 
 
 def report_markdown(
-    studies: Sequence[ControllerStudy], command: str, turn: tuple[float, float] | None = None
+    studies: Sequence[ControllerStudy],
+    command: str,
+    turn: tuple[float, float] | None = None,
+    warm_start: bool = True,
 ) -> str:
     first = studies[0].synthesis
     p = first.problem
+    warm = warm_start
     lines = [
         f"# Worst-case attack on {p.original.name}",
         "",
@@ -144,7 +148,8 @@ def report_markdown(
         f"[{p.reach.t_start:g}, {p.reach.t_end:g}] s",
         f"- basis: {p.basis.name} ({_basis_text(p)}), "
         f"{first.history.sizes['restart']} restarts x {first.history.sizes['iteration']} "
-        "iterations of Adam",
+        "iterations of Adam"
+        + (", the first from the best sinusoid" if warm else ", all from random points"),
         "",
         "## The found attack against the baselines",
         "",

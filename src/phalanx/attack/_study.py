@@ -16,7 +16,8 @@ import pandas as pd
 import xarray as xr
 
 from .._config import float64
-from ._baselines import Baseline, best_sinusoid, random_search
+from ._baselines import Baseline, best_sinusoid, random_search, sinusoid_signals
+from ._basis import SplineBasis
 from ._objective import trace_of_dataset
 from ._problem import AttackProblem
 from ._synthesize import AttackSynthesis, Iteration, OptimiserOptions, iteration_bar, optimise
@@ -82,9 +83,12 @@ def study(
     random_samples: int | None = None,
     progress: bool = False,
     on_iteration: Callable[[str, Iteration], None] | None = None,
+    warm_start: bool = True,
 ) -> list[ControllerStudy]:
-    """For each controller kind: `problem_for(kind)` (an AttackProblem), the synthesis, the
-    baselines. With `out`, each controller's checkpoint is OUT/KIND/checkpoint.nc."""
+    """For each controller kind: `problem_for(kind)` (an AttackProblem), the baselines and the
+    synthesis, whose first restart starts from the best sinusoid fitted to the spline basis
+    (`warm_start`), so that the search begins where the grid ended. With `out`, each
+    controller's checkpoint is OUT/KIND/checkpoint.nc."""
     from .._progress import _console
 
     results = []
@@ -97,20 +101,21 @@ def study(
         resume_this = resume and checkpoint is not None and checkpoint.exists()
         if progress:
             _console().print(f"[bold]{kind}[/]: {problem.objective.describe()}")
+        with _count_bar(f"{kind}: sinusoid grid", sine_frequencies * sine_phases,
+                        progress) as step:  # fmt: skip
+            sinusoid = best_sinusoid(problem, sine_frequencies, sine_phases, on_step=step)
+        warm = None
+        if warm_start and isinstance(problem.basis, SplineBasis) and sinusoid.value is not None:
+            warm = problem.basis.fit(
+                sinusoid_signals(problem, *_frequency_phase(sinusoid)), problem.reach,
+                problem.budget,
+            )  # fmt: skip
         with iteration_bar(problem, options, progress) as bar:
             callback = bar if on_iteration is None else (lambda it, k=kind: on_iteration(k, it))
-            synthesis = optimise(
-                problem,
-                options,
-                checkpoint=checkpoint,
-                resume=resume_this,
-                on_iteration=callback,
-            )
+            synthesis = optimise(problem, options, checkpoint=checkpoint, resume=resume_this,
+                                 on_iteration=callback, warm_start=warm)  # fmt: skip
         n_random = random_samples if random_samples is not None else synthesis.evaluations
-        with _count_bar(
-            f"{kind}: baselines", sine_frequencies * sine_phases + n_random + 1, progress
-        ) as step:
-            sinusoid = best_sinusoid(problem, sine_frequencies, sine_phases, on_step=step)
+        with _count_bar(f"{kind}: random search", n_random + 1, progress) as step:
             random, _ = random_search(problem, n_random, options.seed, on_step=step)
             own_value, own_ds, _ = problem.replay(problem.original)
             step()
@@ -127,12 +132,15 @@ def study(
     return results
 
 
+def _frequency_phase(sinusoid: Baseline) -> tuple[float, float]:
+    return sinusoid.frequency, sinusoid.phase
+
+
 def _sinusoid_run(problem, sinusoid: Baseline) -> xr.Dataset:
     """The best sinusoid as a scenario, simulated (for the figures)."""
     from ._baselines import PAIRED_PHASE, sinusoid_amplitudes
 
-    f_text, _, rest = sinusoid.detail.partition(" Hz, phase ")
-    frequency, phase = float(f_text), float(rest.split(" rad")[0])
+    frequency, phase = _frequency_phase(sinusoid)
     tables = [
         {
             "kind": "sine",

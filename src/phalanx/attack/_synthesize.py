@@ -115,7 +115,7 @@ def setup_problem(
     follower: int | None = None,
     controller: str | None = None,
     basis: str = "spline",
-    knot_spacing: float = 0.25,
+    knot_spacing: float = 0.05,
     f_max: float | None = None,
     objective_options: dict | None = None,
     gradient: GradientOptions = DEFAULT_GRADIENT,
@@ -321,10 +321,19 @@ def optimise(
     checkpoint: str | os.PathLike | None = None,
     resume: bool = False,
     on_iteration: Callable[[Iteration], None] | None = None,
+    warm_start: np.ndarray | None = None,
 ) -> AttackSynthesis:
-    """Run the restarts (see `synthesize_attack`) and replay the best attack."""
+    """Run the restarts (see `synthesize_attack`) and replay the best attack. `warm_start`:
+    restart 0 starts there (e.g. the best sinusoid fitted to the basis), the others at random."""
     start = time.perf_counter()
-    fingerprint = problem.fingerprint(dataclasses.asdict(options))
+    recipe = dataclasses.asdict(options)
+    if warm_start is not None:
+        import hashlib
+
+        recipe["warm_start"] = hashlib.sha256(
+            np.ascontiguousarray(warm_start).tobytes()
+        ).hexdigest()
+    fingerprint = problem.fingerprint(recipe)
     path = None if checkpoint is None else Path(checkpoint)
     if resume and (path is None or not path.exists()):
         raise AttackError(f"resume: no checkpoint at {path} (nothing to resume)")
@@ -337,6 +346,8 @@ def optimise(
             options,
             lambda rng: problem.basis.initial(rng, problem.reach, options.init_scale),
         )
+        if warm_start is not None:
+            state.z[0] = warm_start
     sense = problem.objective.sense
 
     def step(z):
@@ -388,7 +399,7 @@ def synthesize_attack(
     follower: int | None = None,
     controller: str | None = None,
     basis: str = "spline",
-    knot_spacing: float = 0.25,
+    knot_spacing: float = 0.05,
     f_max: float | None = None,
     objective_options: dict | None = None,
     iterations: int = 30,

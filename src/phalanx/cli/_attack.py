@@ -76,7 +76,7 @@ def attack(
     basis: Annotated[
         str | None, typer.Option(help="spline (default) or fourier (default with --band).")
     ] = None,
-    knot_spacing: Annotated[float, typer.Option(help="Spline knot spacing [s].")] = 0.25,
+    knot_spacing: Annotated[float, typer.Option(help="Spline knot spacing [s].")] = 0.05,
     band_e1: Annotated[float, typer.Option(help="exit_time: the band on |e1| [m].")] = 0.05,
     iterations: Annotated[int, typer.Option(help="Adam iterations per restart.")] = 30,
     restarts: Annotated[int, typer.Option(help="Seeded restarts.")] = 3,
@@ -94,6 +94,13 @@ def attack(
         int, typer.Option(help="Frequencies of the sinusoid grid (log-spaced 0.02-5 Hz).")
     ] = 12,
     sine_phases: Annotated[int, typer.Option(help="Phases of the sinusoid grid.")] = 4,
+    warm_start: Annotated[
+        bool,
+        typer.Option(
+            help="Start the first restart from the best sinusoid of the grid (spline "
+            "basis); the others start at random."
+        ),
+    ] = True,
     resume: Annotated[
         bool, typer.Option("--resume", help="Continue from OUT/KIND/checkpoint.nc.")
     ] = False,
@@ -155,6 +162,7 @@ def attack(
         sine_frequencies=sine_frequencies,
         sine_phases=sine_phases,
         progress=not quiet,
+        warm_start=warm_start,
     )
     written = []
     for st in studies:
@@ -162,7 +170,9 @@ def attack(
     copy_first(out, kinds[0])
     command = "phalanx attack " + " ".join(shlex.quote(a) for a in sys.argv[2:])
     turn = _leader_turn(scn)
-    written.append(write_text(out / "report.md", report_markdown(studies, command, turn)))
+    written.append(
+        write_text(out / "report.md", report_markdown(studies, command, turn, warm_start))
+    )
     table = comparison_table(studies)
     from rich.table import Table
 
