@@ -100,12 +100,15 @@ def test_projection_only_helps_the_lyapunov_function(a_max, frac, y, bar_frac, t
 def test_projection_keeps_a_hat_below_its_bound_under_any_drive():
     """Integrate a_hat' = Proj(gamma y) with a huge drive: a_hat approaches a_max, never above."""
     proj = _projection(1.2)
-    a = jnp.zeros(1)
     dt = 1e-4
-    peak = 0.0
-    for _ in range(20_000):  # 2 s at gamma y = 50 /s: 100x what reaches 1.2 without projection
+
+    def step(a, _):  # one Euler step; the 20 000 of them compiled once (op by op: ~1 min)
         a = a + dt * proj.rate(a, arr([10.0]), arr([5.0]), arr([0.002]))
-        peak = max(peak, float(a[0]))
+        return a, a[0]
+
+    # 2 s at gamma y = 50 /s: 100x what reaches 1.2 without projection; every step is checked
+    _, path = jax.lax.scan(step, jnp.zeros(1), length=20_000)
+    peak = max(0.0, float(jnp.max(path)))
     assert 1.1 < peak <= 1.2 + 1e-9
 
 

@@ -43,12 +43,26 @@ def _cost(built, ts, k1=None, mass_scale=None):
     return jnp.sum(out.record.e1**2) + jnp.sum(out.record.e2**2)
 
 
+X0 = {"k1": 5.0, "mass_scale": 1.0}  # the scenario's own values: k1 = 5 for every follower
+
+
+@pytest.fixture(scope="module")
+def gradient(problem):
+    """d cost / d k1 and d cost / d mass_scale at X0, from one reverse pass (one reverse-mode
+    program to compile per solver, not one per parameter)."""
+    built, ts, _ = problem
+    assert (built.loop.controllers[0].controller.gains.k1 == X0["k1"]).all()
+    both = jax.grad(lambda k1, m: _cost(built, ts, k1=k1, mass_scale=m), argnums=(0, 1))
+    return dict(zip(X0, map(float, both(X0["k1"], X0["mass_scale"])), strict=True))
+
+
 @pytest.mark.parametrize("which", ["k1", "mass_scale"])
-def test_reverse_mode_gradient_matches_finite_differences(problem, which):
+def test_reverse_mode_gradient_matches_finite_differences(problem, gradient, which):
     built, ts, solver = problem
     x0, h = (5.0, 1e-4) if which == "k1" else (1.0, 1e-5)
+    assert x0 == X0[which]
     cost = lambda x: _cost(built, ts, **{which: x})  # noqa: E731
-    grad = float(jax.grad(cost)(x0))
+    grad = gradient[which]
     fd = float((cost(x0 + h) - cost(x0 - h)) / (2 * h))
     assert abs(grad) > 1e-6  # the parameter matters, so the comparison means something
     assert grad == pytest.approx(fd, rel=1e-6 if solver == "rk4" else 1e-3)

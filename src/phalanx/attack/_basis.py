@@ -23,6 +23,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import Array
@@ -47,8 +48,6 @@ def quadrature_grid(t0: float, t1: float, width: float) -> tuple[np.ndarray, np.
 
 def energy(signal: Signal, nodes: np.ndarray, weights: np.ndarray) -> Array:
     """int a(t)^2 dt by the quadrature rule (nodes, weights)."""
-    import jax
-
     values = jax.vmap(signal)(jnp.asarray(nodes))
     return jnp.sum(jnp.asarray(weights) * values * values)
 
@@ -107,7 +106,6 @@ class SplineBasis:
         """The z whose attack is closest to `signals` (a warm start): least squares of the
         spline s on the target's pre-image a_max atanh(a / a_max), the target held to 95 % of
         the bound so that the pre-image stays finite."""
-        import jax
         from scipy.interpolate import BSpline
 
         h, n = self.layout(reach)

@@ -11,6 +11,7 @@ import shutil
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+import jax
 import numpy as np
 import pandas as pd
 import xarray as xr
@@ -199,8 +200,6 @@ def attack_profile(synthesis: AttackSynthesis, turn: tuple[float, float] | None 
     inside = (t >= reach.t_start) & (t < reach.t_end)
     out = {}
     for channel, sig in zip(reach.channels, synthesis.problem.signals(synthesis.z), strict=True):
-        import jax
-
         a = np.asarray(jax.vmap(sig)(t[inside]))
         bound = budget.amplitude[channel.field] or float(np.max(np.abs(a))) or 1.0
         spec = np.abs(np.fft.rfft(a - a.mean())) ** 2
