@@ -19,7 +19,6 @@ import xarray as xr
 from .._config import float64
 from ._baselines import Baseline, best_sinusoid, random_search, sinusoid_signals
 from ._basis import SplineBasis
-from ._objective import trace_of_dataset
 from ._problem import AttackProblem
 from ._synthesize import AttackSynthesis, Iteration, OptimiserOptions, iteration_bar, optimise
 
@@ -220,10 +219,6 @@ def attack_profile(synthesis: AttackSynthesis, turn: tuple[float, float] | None 
             )
         out[channel.label] = row
     return out
-
-
-def objective_of(ds: xr.Dataset, synthesis: AttackSynthesis) -> float:
-    return float(synthesis.objective(trace_of_dataset(ds)))
 
 
 def copy_first(out: Path, kind: str) -> None:
