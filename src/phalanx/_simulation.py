@@ -21,6 +21,7 @@ from .io._results import to_dataset
 from .scenario._build import BuiltScenario
 from .scenario._build import build as _build
 from .scenario._schema import Scenario
+from .sim._sampled import integrate_sampled
 from .sim._simulate import integrate
 from .sim._simulate import solve_chunk as _solve_chunk
 
@@ -52,10 +53,7 @@ def simulate(model: Scenario | BuiltScenario, *, progress: Progress = False) -> 
     name = built.scenario.name
     try:
         with run_bar(name, built.t_final, progress) as on_progress:
-            traj = integrate(
-                built.loop, built.y0, built.t_final, built.sample_rate, built.settings,
-                built.guards, on_progress=on_progress,
-            )  # fmt: skip
+            traj = run_trajectory(built, on_progress)
     except RunInterrupted as exc:
         if exc.trajectory is not None:
             exc.dataset = to_dataset(built, exc.trajectory)
@@ -73,6 +71,20 @@ def simulate(model: Scenario | BuiltScenario, *, progress: Progress = False) -> 
             reason=failure.reason,
         )
     return ds
+
+
+def run_trajectory(built: BuiltScenario, on_progress=None):
+    """The built run's samples: the continuous engine, or the sampled-data one when the
+    scenario has a control rate."""
+    if built.hardware is not None and built.sampled is not None:
+        return integrate_sampled(
+            built.loop, built.hardware, built.y0, built.t_final, built.sample_rate,
+            built.sampled, built.guards, on_progress=on_progress,
+        )  # fmt: skip
+    return integrate(
+        built.loop, built.y0, built.t_final, built.sample_rate, built.settings, built.guards,
+        on_progress=on_progress,
+    )  # fmt: skip
 
 
 def solve_chunk(loop, y0, t0: TimeLike, t1: TimeLike, ts: Times, settings, guards) -> Any:

@@ -16,6 +16,7 @@ import abc
 from typing import NamedTuple
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 from jax import Array
 
@@ -98,6 +99,13 @@ class FollowerController(eqx.Module):
         gives torques leaves this out, and a scenario that puts it on a velocity plant is
         refused."""
         raise NotImplementedError(f"{type(self).__name__} gives no velocity command")
+
+    def sampled_update(self, state, state_dot, period: float, exact_filters: bool):
+        """The state one control period later with the measurement held, for sampled-data
+        control (`sim.control_rate`, sim/_sampled.py): forward Euler, x + h x'. A controller
+        whose state holds linear filters overrides it to integrate them exactly when
+        `exact_filters` (control/_dsc.filter_step), which stays stable for any period."""
+        return jax.tree.map(lambda x, dx: x + period * dx, state, state_dot)
 
     @classmethod
     def gives_velocity_command(cls) -> bool:

@@ -19,7 +19,7 @@ from jax import Array
 from ..formation._geometry import wrap_angle
 from ._adaptation import AdaptationLaw, PaperTanh, RobustTerm, SigmaModification
 from ._base import ControllerSignals, FollowerController, Measurement
-from ._dsc import filter_rate
+from ._dsc import filter_rate, filter_step
 from ._rbf import CentreBasis, LatticeBasis
 
 
@@ -133,6 +133,26 @@ class SecureController(FollowerController):
             W=jnp.zeros((2, self.basis.size)),
             compensation=filtered,
         )
+
+    def sampled_update(
+        self, state: SecureState, state_dot: SecureState, period: float, exact_filters: bool
+    ) -> SecureState:
+        """Forward Euler for theta_r, a_hat and W; the DSC filter (11) and the compensation
+        filter exactly under the held input when `exact_filters`."""
+        euler = super().sampled_update(state, state_dot, period, exact_filters)
+        if not exact_filters:
+            return euler
+        compensation = euler.compensation
+        if state.compensation is not None and self.compensation_filter is not None:
+            assert state_dot.compensation is not None  # a filtered state has a rate
+            compensation = filter_step(
+                state.compensation, state_dot.compensation, self.compensation_filter, period
+            )
+        alpha_f = filter_step(state.alpha_f, state_dot.alpha_f, self.gains.filter_time, period)
+        return eqx.tree_at(
+            lambda s: (s.alpha_f, s.compensation), euler, (alpha_f, compensation),
+            is_leaf=lambda x: x is None,
+        )  # fmt: skip
 
     def __call__(
         self, state: SecureState, m: Measurement, received: Array

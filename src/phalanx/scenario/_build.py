@@ -30,7 +30,9 @@ from ..sim._closed_loop import (
     PlantGroup,
     initial_fleet_state,
 )
+from ..sim._sampled import Hardware, SampledSettings
 from ..sim._simulate import Guards, SolverSettings, segment_splits
+from ._hardware_build import actuators_of, hardware_of
 from ._kinds import SignalTable
 from ._load import resolve
 from ._schema import RobotParamsSpec, Scenario
@@ -50,6 +52,8 @@ class BuiltScenario:
     sample_rate: float
     settings: SolverSettings
     guards: Guards
+    hardware: Hardware | None = None  # sampled-data control (sim.control_rate); None: continuous
+    sampled: SampledSettings | None = None
 
     @property
     def follower_ids(self) -> tuple[int, ...]:
@@ -198,6 +202,8 @@ def _attacks(scn: Scenario, fleet: _Fleet) -> NetworkAttacks:
     """Eq. (5) per link: an attack without a receiver is on every link of its transmitter."""
     entries = []
     for a in scn.attacks:
+        if a.kind != "false-data":
+            continue  # a packet attack (network/_channel.py)
         receivers = (
             [a.receiver]
             if a.receiver is not None
@@ -254,6 +260,7 @@ def _build(scn: Scenario) -> BuiltScenario:
         attacks=_attacks(scn, fleet),
         disturbances=_disturbances(scn, fleet, plants),
         controllers=_controller_groups(scn, robots),
+        actuators=actuators_of(scn, [fleet.ids[k] for k in fleet.followers]),
     )
     y0 = initial_fleet_state(
         loop,
@@ -275,7 +282,12 @@ def _build(scn: Scenario) -> BuiltScenario:
         guards=Guards(
             min_distance=sim.min_distance, max_speed=sim.max_speed, max_position=sim.max_position
         ),
-    )
+        hardware=hardware_of(scn, fleet.ids, fleet.followers, fleet.parent),
+        sampled=None if sim.control_rate is None else SampledSettings(
+            control_rate=sim.control_rate, plant_step=sim.plant_step,
+            plant_solver=sim.plant_solver, exact_filters=sim.controller_update == "exact-filter",
+        ),
+    )  # fmt: skip
 
 
 # ------------------------------------------------------------------------ what a run costs
@@ -286,7 +298,8 @@ def _signal_specs(scn: Scenario) -> Iterator[tuple[str, SignalTable]]:
             yield f"leader.{name}[{i}]", spec
     for group in ("attacks", "disturbances"):
         for i, entry in enumerate(getattr(scn, group)):
-            yield f"{group}[{i}].signal", entry.signal
+            if getattr(entry, "kind", "false-data") == "false-data":
+                yield f"{group}[{i}].signal", entry.signal
 
 
 def _active_span(spec: SignalTable, t_final: float) -> float:

@@ -27,6 +27,13 @@ from pydantic import (
 from .. import _registry
 from ..robots._leader import initial_heading, waypoint_problems
 from ._controllers import SecureSpec, merge_table
+from ._hardware import (
+    ActuatorsSpec,
+    DosAttackSpec,
+    NetworkSpec,
+    ReplayAttackSpec,
+    SensorsSpec,
+)
 from ._kinds import ControllerTable, PlantTable, SignalTable
 from ._plants import KinematicPlantSpec, TorquePlantSpec
 from ._problems import ScenarioConsistencyError, problems_from
@@ -39,6 +46,7 @@ from ._types import (
     Inertia,
     InertiaOrZero,
     Instant,
+    Latency,
     Length,
     LengthOrZero,
     Mass,
@@ -254,6 +262,11 @@ class RobotSpec(Strict):
     plant: Annotated[dict[str, Any], BeforeValidator(_plant_shorthand)] = Field(
         default_factory=dict
     )
+    # keys merged into the scenario-wide [sensors] and [actuators] for this follower
+    sensors: dict[str, Any] = Field(default_factory=dict)
+    actuators: dict[str, Any] = Field(default_factory=dict)
+    # [s] this follower's sampling instants lag the control period's start by this much
+    control_offset: Latency | None = None
 
 
 # ---------------------------------------------------------------------------- leader motion
@@ -369,10 +382,27 @@ class FormationSpec(Strict):
 
 
 class AttackSpec(Strict):
+    """False data added to one field of what a leader transmits (eq. 5)."""
+
+    kind: Literal["false-data"] = "false-data"
     transmitter: RobotId
     receiver: RobotId | None = None  # None: every follower of transmitter
     field: Literal["v", "omega", "theta"]
     signal: SignalSpec
+
+
+def _attack_kind(value):
+    if isinstance(value, dict):
+        return value.get("kind", "false-data")
+    return getattr(value, "kind", "false-data")
+
+
+AttackEntry = Annotated[
+    Annotated[AttackSpec, Tag("false-data")]
+    | Annotated[DosAttackSpec, Tag("dos")]
+    | Annotated[ReplayAttackSpec, Tag("replay")],
+    Discriminator(_attack_kind),
+]
 
 
 class DisturbanceSpec(Strict):
@@ -401,6 +431,12 @@ class SimSpec(Strict):
     min_distance: Length = 0.05
     max_speed: Speed = 50.0
     max_position: PositionLimit = 1e5
+    # sampled-data control (docs/hardware.md): None, the paper's continuous controller
+    control_rate: Rate | None = None
+    control_offsets: Literal["synchronous", "staggered"] = "synchronous"
+    controller_update: Literal["exact-filter", "euler"] = "exact-filter"
+    plant_step: Duration = 0.01  # [s] the longest plant step between sampling instants
+    plant_solver: Literal["rk4", "heun", "euler"] = "rk4"
 
 
 def _plant_input(plant: PlantTable | None) -> str | None:
@@ -441,8 +477,11 @@ class Scenario(Strict):
     robots: list[RobotSpec] = Field(min_length=2)
     leader: LeaderSpec
     formation: FormationSpec
-    attacks: list[AttackSpec] = Field(default_factory=list)
+    attacks: list[AttackEntry] = Field(default_factory=list)
     disturbances: list[DisturbanceSpec] = Field(default_factory=list)
+    sensors: SensorsSpec | None = None
+    actuators: ActuatorsSpec | None = None
+    network: NetworkSpec | None = None
     _source: str = pydantic.PrivateAttr(default="<scenario>")  # the file it was read from
 
     def __eq__(self, other: object) -> bool:
@@ -486,6 +525,7 @@ class Scenario(Strict):
             *self._plant_problems(parent),
             *self._leader_start_problems(index=[r.id for r in self.robots]),
             *self._step_size_problems(),
+            *self._hardware_problems(parent),
         ]
         if problems:
             raise ScenarioConsistencyError(problems)
@@ -693,6 +733,89 @@ class Scenario(Strict):
                 )
             ]
         return []
+
+    def _hardware_problems(self, parent: dict[int, int]) -> list[tuple[str, str]]:
+        """Sensors, packets and packet attacks exist at sampling instants only; per-robot tables
+        belong to followers and validate; the message rate divides the control rate."""
+        rate = self.sim.control_rate
+        problems = []
+        sampled_only = [
+            ("sensors", self.sensors is not None),
+            ("network", self.network is not None),
+        ]
+        sampled_only += [
+            (f"attacks[{k}]", a.kind != "false-data") for k, a in enumerate(self.attacks)
+        ]
+        sampled_only += [
+            (f"robots[{k}].{key}", bool(getattr(r, key)) if key != "control_offset"
+             else r.control_offset is not None)
+            for k, r in enumerate(self.robots) for key in ("sensors", "control_offset")
+        ]  # fmt: skip
+        for key, used in sampled_only:
+            if used and rate is None:
+                problems.append(
+                    (key, "needs sim.control_rate: it acts at the controllers' sampling instants")
+                )
+        for k, robot in enumerate(self.robots):
+            if robot.id == self.leader.robot:
+                for key in ("sensors", "actuators", "control_offset"):
+                    if getattr(robot, key) not in ({}, None):
+                        problems.append(
+                            (f"robots[{k}].{key}", "the root leader runs no controller")
+                        )
+                continue
+            for key, spec in (("sensors", SensorsSpec), ("actuators", ActuatorsSpec)):
+                if getattr(robot, key):
+                    try:
+                        self.hardware_for(robot.id, key)
+                    except pydantic.ValidationError as exc:
+                        for p in problems_from(exc, spec):
+                            problems.append((f"robots[{k}].{key}.{p.path}", p.message))
+            off = robot.control_offset
+            if off is not None and rate is not None and off >= 1.0 / rate:
+                problems.append(
+                    (f"robots[{k}].control_offset",
+                     f"{off:g} s must be less than the control period 1/control_rate = "
+                     f"{1.0 / rate:g} s")
+                )  # fmt: skip
+        links = set(parent.items())
+        for k, link in enumerate(self.network.links if self.network else []):
+            ends = [(link.receiver, link.transmitter)] if link.receiver is not None else [
+                (f, lead) for f, lead in parent.items() if lead == link.transmitter
+            ]  # fmt: skip
+            if not ends or any(e not in links for e in ends):
+                problems.append((f"network.links[{k}]", "names no link of the formation"))
+        for key, opts in self._link_option_tables():
+            if opts.message_rate is not None and rate is not None:
+                ratio = rate / opts.message_rate
+                if ratio < 1.0 - 1e-9 or abs(ratio - round(ratio)) > 1e-9 * ratio:
+                    problems.append(
+                        (f"{key}.message_rate",
+                         f"{opts.message_rate:g} Hz must divide the control rate "
+                         f"{rate:g} Hz (a packet every whole number of control periods)")
+                    )  # fmt: skip
+        return problems
+
+    def _link_option_tables(self):
+        if self.network is None:
+            return []
+        return [("network", self.network)] + [
+            (f"network.links[{k}]", link) for k, link in enumerate(self.network.links)
+        ]
+
+    def hardware_for(self, robot_id: int, key: str):
+        """A follower's [sensors] or [actuators] merged with its own table (None: left out)."""
+        robot = next(r for r in self.robots if r.id == robot_id)
+        spec_cls = SensorsSpec if key == "sensors" else ActuatorsSpec
+        base = getattr(self, key)
+        own = getattr(robot, key)
+        if base is None and not own:
+            return None
+        data = base.model_dump(exclude_none=True) if base is not None else {}
+        for name, value in own.items():
+            merge = isinstance(value, dict) and isinstance(data.get(name), dict)
+            data[name] = {**data[name], **value} if merge else value
+        return spec_cls.model_validate(data)
 
     def controller_for(self, robot_id: int) -> ControllerTable:
         """The controller spec of one follower: [controller] merged with the robot's override."""

@@ -112,6 +112,9 @@ Bound = within(1e-12, 1e12, "", Positive)  # a random signal's bound, in its fie
 RelativeTolerance = within(1e-14, 1.0, "", Positive)  # below ~50 eps: round-off, not error
 AbsoluteTolerance = within(1e-20, 1e3, "", Positive)
 PositionLimit = within(1e-6, 1e12, "m", Positive)
+Probability = within(0.0, 1.0, "", NonNegative)  # a packet-loss rate
+TorqueLimit = within(1e-9, 1e9, "N m", Positive)
+Latency = within(0.0, 1e3, "s", NonNegative)  # a network delay, its jitter, a control offset
 Position = within(-1e12, 1e12, "m")  # a point of a route (the position guard is at most 1e12)
 
 ID_MAX = 2**31 - 1  # a robot id is a 32-bit integer in result files

@@ -24,6 +24,7 @@ from .._disturbances import Disturbances
 from ..control._base import ControllerSignals, FollowerController, Measurement, Oracle
 from ..formation._geometry import pair_geometry, wrap_angle
 from ..formation._reference import FormationReference
+from ..hardware._actuators import Actuators
 from ..network._attacks import NetworkAttacks
 from ..network._attacks import received as received_data
 from ..plants._base import Plant
@@ -38,6 +39,7 @@ class FleetState(eqx.Module):
     leader_pose: Array  # (3,) the root leader's (x, y, theta)
     plants: tuple  # one state pytree per PlantGroup, leaves with a leading group axis
     ctrl: tuple  # one state pytree per ControllerGroup, leaves with a leading group axis
+    motors: Array | None = None  # (F, 2) the lagged wheel torques (hardware/_actuators.py)
 
 
 class Record(NamedTuple):
@@ -92,6 +94,7 @@ class ClosedLoop(eqx.Module):
     attacks: NetworkAttacks
     disturbances: Disturbances
     controllers: tuple[ControllerGroup, ...]  # together they cover every follower slot once
+    actuators: Actuators | None = None  # motor limits and lag; None: the torque as commanded
 
     @property
     def n_robots(self) -> int:
@@ -269,14 +272,22 @@ class ClosedLoop(eqx.Module):
             rates.append(jax.vmap(type(g.plant).rates)(g.plant, state, cmd, dist))
         return tuple(rates)
 
+    def applied_torque(self, tau: Array, motors: Array | None) -> Array:
+        """(F, 2) the torque that reaches the wheels under command `tau` (the motors')."""
+        return tau if self.actuators is None else self.actuators.applied(tau, motors)
+
+    def motor_rates(self, tau: Array, motors: Array | None) -> Array | None:
+        return None if self.actuators is None else self.actuators.motor_rates(tau, motors)
+
     def evaluate(self, t: Array, y: FleetState) -> _Evaluation:
         leader_vel, poses, velocities, geom, attack, received, m = self._measure(t, y)
         tau, ctrl_dot, sig = self._control(y, m, received)
         tau_d = self.disturbances(t)
         derivative = FleetState(
             leader_pose=unicycle_rates(y.leader_pose, leader_vel),  # eq. (2), prescribed
-            plants=self._plant_rates(y, tau, tau_d),
+            plants=self._plant_rates(y, self.applied_torque(tau, y.motors), tau_d),
             ctrl=ctrl_dot,
+            motors=self.motor_rates(tau, y.motors),
         )
         torque_input = self.torque_input()
         if not torque_input.all():  # no torque acts on a velocity plant: record none
@@ -315,4 +326,5 @@ def initial_fleet_state(loop: ClosedLoop, leader_pose: Array, poses: Array, velo
         for g in loop.plants
     )
     y = FleetState(leader_pose=leader_pose, plants=plants, ctrl=())
-    return FleetState(leader_pose, plants, loop.initial_controller_state(y, velocities))
+    motors = None if loop.actuators is None else loop.actuators.initial_state(len(loop.followers))
+    return FleetState(leader_pose, plants, loop.initial_controller_state(y, velocities), motors)

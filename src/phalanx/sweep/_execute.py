@@ -165,16 +165,33 @@ def _batches(builts: dict[int, BuiltScenario], width: int) -> list[list[int]]:
 
     groups: dict[str, list[int]] = {}
     for k, b in builts.items():
+        if b.sampled is not None:  # the sampled-data engine runs one scenario at a time
+            groups[f"sampled {k}"] = [k]
+            continue
         key = structure_key(b.loop, b.y0, b.t_final, b.sample_rate, b.settings, b.guards)
         groups.setdefault(key, []).append(k)
     return [m[j : j + width] for m in groups.values() for j in range(0, len(m), width)]
+
+
+def simulate_part(part: list[BuiltScenario], width: int) -> list:
+    """The trajectories of runs of one batch (`_batches`): vmapped lanes of the continuous
+    engine, or one sampled-data run."""
+    from .._simulation import run_trajectory
+    from ..sim._batch import simulate_batch
+
+    if part[0].sampled is not None:
+        return [run_trajectory(b) for b in part]
+    b0 = part[0]
+    return simulate_batch(
+        [b.loop for b in part], [b.y0 for b in part], b0.t_final, b0.sample_rate, b0.settings,
+        b0.guards, width=width,
+    )  # fmt: skip
 
 
 @float64
 def run_chunk(job: ChunkJob) -> ChunkResult:
     """Build, simulate (batched by structure) and reduce every run of one chunk."""
     from ..io._interrupt import received
-    from ..sim._batch import simulate_batch
 
     _ensure_worker_setup(job.plugins)
     t_start = time.perf_counter()
@@ -182,12 +199,8 @@ def run_chunk(job: ChunkJob) -> ChunkResult:
     builts = _build_runs(job, kept)
     kept.start_traces()
     for part in _batches(builts, job.batch_width):
-        b0 = builts[part[0]]
         try:
-            trajs = simulate_batch(
-                [builts[k].loop for k in part], [builts[k].y0 for k in part],
-                b0.t_final, b0.sample_rate, b0.settings, b0.guards, width=job.batch_width,
-            )  # fmt: skip
+            trajs = simulate_part([builts[k] for k in part], job.batch_width)
         except Exception as exc:  # an engine error must not stop the sweep
             if received() is not None:  # a signal that surfaced as another error (in a
                 raise KeyboardInterrupt from exc  # compile): stop, never store it as data

@@ -36,7 +36,7 @@ def replay(path: str | os.PathLike, run: int) -> Replay:
     from ..io._results import to_dataset
     from ..scenario._build import build
     from ..scenario._load import scenario_to_toml
-    from ..sim._batch import simulate_batch
+    from ._execute import simulate_part
     from ._spec import scenario_from
 
     attrs = store.read_attrs(path)
@@ -59,10 +59,7 @@ def replay(path: str | os.PathLike, run: int) -> Replay:
         b = build(scn)
     except ValueError as exc:  # the sweep stored it as valid: this phalanx builds otherwise
         raise store.StoreError(f"run {run} of {str(path)!r} no longer builds: {exc}") from None
-    traj = simulate_batch(
-        [b.loop], [b.y0], b.t_final, b.sample_rate, b.settings, b.guards,
-        width=int(attrs["batch_width"]),
-    )[0]  # fmt: skip
+    traj = simulate_part([b], int(attrs["batch_width"]))[0]
     ds = to_dataset(b, traj)
     table = run_metrics(ds, tuple(attrs["metrics"]), t_start=float(attrs["metrics_t_start"]))
     followers = [int(f) for f in runs.follower.values]

@@ -36,6 +36,7 @@ from jax import Array
 from ...formation._geometry import wrap_angle
 from ...robots._dynamics import RobotParams, coriolis_matrix, damping_matrix, mass_matrix
 from .._base import ControllerSignals, Measurement, nan2
+from .._dsc import filter_step
 
 
 class LpsiVelocity(NamedTuple):
@@ -78,6 +79,20 @@ class FilteredVelocityState(eqx.Module):
     without differentiating received (possibly attacked) data."""
 
     v_f: Array  # (2,)
+
+
+def filtered_velocity_update(
+    state: FilteredVelocityState,
+    state_dot: FilteredVelocityState,
+    filter_time: Array,
+    period: float,
+    exact_filters: bool,
+) -> FilteredVelocityState:
+    """One sampling period of the filter (sampled-data control): exact under the held
+    reference, or forward Euler (FollowerController.sampled_update)."""
+    if exact_filters:
+        return FilteredVelocityState(v_f=filter_step(state.v_f, state_dot.v_f, filter_time, period))
+    return FilteredVelocityState(v_f=state.v_f + period * state_dot.v_f)
 
 
 class NominalModel(eqx.Module):

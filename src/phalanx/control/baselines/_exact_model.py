@@ -22,7 +22,13 @@ from jax import Array
 
 from .._base import FollowerController, Measurement
 from .._dsc import filter_rate
-from ._common import FilteredVelocityState, baseline_signals, computed_torque, lpsi_velocity
+from ._common import (
+    FilteredVelocityState,
+    baseline_signals,
+    computed_torque,
+    filtered_velocity_update,
+    lpsi_velocity,
+)
 from ._kinematic import KinematicGains
 
 ExactModelGains = KinematicGains
@@ -47,6 +53,11 @@ class ExactModelController(FollowerController):
         g = self.gains
         return FilteredVelocityState(
             v_f=lpsi_velocity(m, self._clean(m), g.k1, g.k2, v_max=g.v_max, w_max=g.w_max).v_ref
+        )
+
+    def sampled_update(self, state, state_dot, period, exact_filters):
+        return filtered_velocity_update(
+            state, state_dot, self.gains.filter_time, period, exact_filters
         )
 
     def __call__(self, state: FilteredVelocityState, m: Measurement, received: Array):

@@ -33,7 +33,13 @@ from jax import Array
 from ...formation._geometry import wrap_angle
 from .._base import FollowerController, Measurement
 from .._dsc import filter_rate
-from ._common import FilteredVelocityState, NominalModel, baseline_signals, lpsi_velocity
+from ._common import (
+    FilteredVelocityState,
+    NominalModel,
+    baseline_signals,
+    filtered_velocity_update,
+    lpsi_velocity,
+)
 
 
 def sat(x: Array) -> Array:
@@ -75,6 +81,11 @@ class SlidingModeController(FollowerController):
 
     def initial_state(self, m: Measurement, received: Array) -> FilteredVelocityState:
         return FilteredVelocityState(v_f=self._reference(m, received).v_ref)
+
+    def sampled_update(self, state, state_dot, period, exact_filters):
+        return filtered_velocity_update(
+            state, state_dot, self.gains.filter_time, period, exact_filters
+        )
 
     def __call__(self, state: FilteredVelocityState, m: Measurement, received: Array):
         g = self.gains
