@@ -30,7 +30,7 @@ import numpy as np
 from jax import Array
 
 from .._errors import RunInterrupted
-from ..control._base import ControllerSignals
+from ..control._base import ControllerSignals, Measurement
 from ..formation._geometry import wrap_angle
 from ..hardware._sensors import Sensors
 from ..network._channel import LinkState, Network
@@ -201,18 +201,24 @@ def _controller_update(loop: ClosedLoop, ctrl: tuple, dots: tuple, mask, setting
     return tuple(out)
 
 
-def _event(loop, hw, guards, settings, n_sub, carry: Carry, ev, action=None):
-    """One event: guards, packets, samples of the followers due, the record, the bodies to the
-    next event. `action` = (mask (F,), torques (F, 2)): the torques that replace the masked
-    followers' controllers' at their samples (the Gymnasium environment, phalanx/env.py)."""
-    t, dt, control, broadcast, period, index = ev
+class Sensed(NamedTuple):
+    """What an event's instant gives the followers before they act (F rows each)."""
+
+    measurement: Measurement  # as the sensors return it (noise, quantisation, encoders)
+    received: Array  # (F, 3) what the network delivered
+    true: tuple  # (poses, velocities, geometry, attack): the truth, for the record
+
+
+def sense(loop, hw, guards, settings, carry: Carry, ev) -> tuple[Carry, Sensed]:
+    """The first half of an event: the guards, the packets sent and delivered, the encoders
+    read, the sensors' measurement. `ev` = (t, step, control, broadcast, period, number)."""
+    t, _, control, broadcast, period, number = ev
     y = carry.y
     bad = _guard_violations(loop, y, guards)
     violated = jnp.any(jnp.stack([jnp.any(v) for v in bad.values()]))
     first = violated & ~carry.failed
-    failed = carry.failed | violated
     _, poses, velocities, geom, attack, received, m = loop._measure(t, y)
-    key = jax.random.fold_in(hw.key, index)
+    key = jax.random.fold_in(hw.key, number)
     net = carry.net
     if hw.network is not None:
         due = broadcast & (period % hw.network.every == 0)
@@ -226,6 +232,23 @@ def _event(loop, hw, guards, settings, n_sub, carry: Carry, ev, action=None):
         counts = _rows_where(control, now, carry.counts)
     if hw.sensors is not None:
         m = hw.sensors.measure(m, jax.random.fold_in(key, 0), encoder_velocity)
+    carry = carry._replace(
+        counts=counts,
+        net=net,
+        failed=carry.failed | violated,
+        failed_at=jnp.where(first, t, carry.failed_at),
+        y_failed=_tree_where(first, y, carry.y_failed),
+    )
+    return carry, Sensed(m, received, (poses, velocities, geom, attack))
+
+
+def act(loop, hw, settings, n_sub, carry: Carry, ev, sensed: Sensed, action=None):
+    """The second half: the followers due compute and hold their torques and advance their
+    states, the event is recorded, the bodies move to the next event. `action` = (mask (F,),
+    torques (F, 2)) replaces the masked followers' controller torques (phalanx/env.py)."""
+    t, dt, control, *_ = ev
+    y = carry.y
+    m, received = sensed.measurement, sensed.received
     tau_new, dots, sig_new = loop._control(y, m, received)
     if action is not None:
         tau_new = _rows_where(action[0], action[1], tau_new)
@@ -233,23 +256,25 @@ def _event(loop, hw, guards, settings, n_sub, carry: Carry, ev, action=None):
     tau = _rows_where(control, tau_new, carry.tau)
     signals = _rows_where(control, sig_new, carry.signals)
     used = _rows_where(control, received, carry.received)
+    poses, velocities, geom, attack = sensed.true
     record = _record(loop, t, poses, velocities, geom, m, signals, tau, attack, used)
     z = _Bodies(y.leader_pose, y.plants, y.motors, carry.angles)
-    step = jnp.where(failed, 0.0, dt)
-    z = _advance_bodies(loop, hw, ctrl, tau, z, t, step, settings, n_sub)
-    carry = Carry(
+    z = _advance_bodies(loop, hw, ctrl, tau, z, t, jnp.where(carry.failed, 0.0, dt), settings,
+                        n_sub)  # fmt: skip
+    carry = carry._replace(
         y=FleetState(z.leader_pose, z.plants, ctrl, z.motors),
         tau=tau,
         signals=signals,
         received=used,
         angles=z.angles,
-        counts=counts,
-        net=net,
-        failed=failed,
-        failed_at=jnp.where(first, t, carry.failed_at),
-        y_failed=_tree_where(first, y, carry.y_failed),
     )
     return carry, record
+
+
+def _event(loop, hw, guards, settings, n_sub, carry: Carry, ev, action=None):
+    """One event: `sense`, then `act`."""
+    carry, sensed = sense(loop, hw, guards, settings, carry, ev)
+    return act(loop, hw, settings, n_sub, carry, ev, sensed, action)
 
 
 def _record(loop, t, poses, velocities, geom, m, signals, tau, attack, received) -> Record:
