@@ -18,6 +18,7 @@ nav:
   - Conventions: conventions.md
   - Hardening the secure controller: hardening.md
   - Worst-case attacks: attacks.md
+  - Robots as they are built: hardware.md
   - Findings: findings.md
   - API reference: api.md
 plugins:

@@ -113,7 +113,7 @@ BASE = {
     "robots": [{"id": 0, "pose": [0.0, 0.0, 0.0]}, {"id": 1, "pose": [-3.0, 0.5, 0.0]}],
     "leader": {"robot": 0, "v": [{"kind": "constant", "value": 0.5}]},
     "formation": {"edges": [{"leader": 0, "follower": 1}]},
-    "attacks": [{"transmitter": 0, "field": "v",
+    "attacks": [{"kind": "false-data", "transmitter": 0, "field": "v",
                  "signal": {"kind": "sine", "amplitude": 0.5, "frequency": 0.5}}],
     "disturbances": [{"wheel": "right",
                       "signal": {"kind": "cosine", "amplitude": 0.5, "frequency": 0.2}}],
@@ -132,6 +132,10 @@ EXAMPLES: dict[str, dict] = {
     "random": {"bound": 0.5, "cutoff": 1.0},
     "uniform": {"dist": "uniform", "low": 0.5, "high": 1.0},
     "normal": {"dist": "normal", "mean": 0.75, "std": 0.1},
+    "dos": {"kind": "dos", "transmitter": 0, "start": 0.1, "end": 0.3},
+    "replay": {"kind": "replay", "transmitter": 0, "start": 0.1, "end": 0.3, "lag": 0.1},
+    "bernoulli": {"model": "bernoulli", "rate": 0.1},
+    "gilbert-elliott": {"model": "gilbert-elliott", "rate": 0.1, "burst": 3.0},
     "waypoints": {"kind": "waypoints", "points": [[0.0, 0.0], [10.0, 0.0]], "speed": 0.5,
                   "turn_radius": 1.0},
 }  # fmt: skip
@@ -185,7 +189,8 @@ def test_every_kind_and_key_is_enumerated():
     shown = {".".join(p if isinstance(p, str) else f"<{p[1]}>" for p in path) for path, _ in KEYS}
     for needle in ("sim.<none>", "sim.t_final", "sim.max_steps", "robot_params.R.<uniform>.low",
                    "controller.<sliding-mode>.rho_tau.[]", "plant.<kinematic>.v_max",
-                   "attacks.[].signal.<pulse_train>.period", "leader.path.speed",
+                   "attacks.[].<false-data>.signal.<pulse_train>.period", "leader.path.speed",
+                   "network.loss.<gilbert-elliott>.burst", "attacks.[].<replay>.lag",
                    "formation.edges.[].l_d.[].from"):  # fmt: skip
         assert needle in shown or needle == "sim.<none>", (needle, sorted(shown)[:20])
     assert len(KEYS) > 200
@@ -195,7 +200,7 @@ def _filler(kind: str, model) -> dict:
     if kind in EXAMPLES:
         return (
             {"kind": kind, **EXAMPLES[kind]}
-            if "dist" not in EXAMPLES[kind]
+            if "dist" not in EXAMPLES[kind] and "model" not in EXAMPLES[kind]
             else dict(EXAMPLES[kind])
         )
     return {"kind": kind}
@@ -210,8 +215,8 @@ def with_value(path: tuple, value) -> dict:
         nxt = path[k + 1] if k + 1 < len(path) else None
         if isinstance(part, tuple):  # a tag: this node becomes a table of that kind or form
             table = _filler(part[1], None)
-            if parent[last] is None or not isinstance(parent[last], dict) or parent[last].get(
-                "kind", parent[last].get("dist")) != part[1]:  # fmt: skip
+            here = parent[last] if isinstance(parent[last], dict) else {}
+            if here.get("kind", here.get("dist", here.get("model"))) != part[1]:
                 parent[last] = table
             node = parent[last]
             continue

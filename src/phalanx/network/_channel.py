@@ -26,6 +26,8 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
+ARRIVAL_TOLERANCE = 1e-9  # [s] (sim/_sampled.TIME_TOLERANCE)
+
 
 class Windows(eqx.Module):
     """Time windows [start, end) per link (leaves (K,)); `link` is the receiver's slot."""
@@ -134,7 +136,8 @@ class Network(eqx.Module):
 
     def receive(self, s: LinkState, t: Array) -> LinkState:
         """Each receiver takes the newest packet arrived by t, if newer than what it holds."""
-        ready = s.delivered & (s.arrives <= t) & (s.sent > s.held_time[None, :])
+        # a packet due at t arrives at t: s + delay is rounded, and the instants are k / rate
+        ready = s.delivered & (s.arrives <= t + ARRIVAL_TOLERANCE) & (s.sent > s.held_time[None, :])
         newest = jnp.argmax(jnp.where(ready, s.sent, -jnp.inf), axis=0)  # (F,)
         links = jnp.arange(s.held.shape[0])
         take = jnp.any(ready, axis=0)

@@ -372,13 +372,63 @@ def check_cost(built: BuiltScenario, given: Scenario | None = None) -> _cost.Run
     """The run's cost estimate; ScenarioError if this machine cannot afford it. The chunk plan
     (the longest chunk, for the steps one chunk needs) is looked at only once the counts fit."""
     demand = run_demand(built, given)
-    problems = _cost.problems(demand)
+    problems = _cost.problems(demand) + _sampled_problems(built)
     if not problems:
         demand = dataclasses.replace(demand, longest_chunk=_longest_chunk(built))
         problems = _cost.problems(demand)
     if problems:
         raise ScenarioError(built.scenario._source, [Problem(k, m) for k, m in problems])
     return _cost.estimate(demand)
+
+
+# sampling events of one run: ~5 min at the 55 us an event of paper-sine costs here (~0.5 GB
+# of event table); plant steps: ~5 min at ~5 us each; packets buffered: ~1 GB
+MAX_EVENTS = 5 * 10**6
+MAX_PLANT_STEPS = 5 * 10**7
+MAX_PACKET_SLOTS = 10**7
+
+
+def _sampled_problems(built: BuiltScenario) -> list[tuple[str, str]]:
+    """A sampled-data run's events (each instant of each phase, and the outputs) must fit."""
+    if built.sampled is None or built.hardware is None:
+        return []
+    rate, plant_step = built.sampled.control_rate, built.sampled.plant_step
+    phases = len(set(built.hardware.offsets) | {0.0})
+    events = (built.t_final * rate + 1) * phases + built.t_final * built.sample_rate
+    if events > MAX_EVENTS:
+        return [
+            (
+                "sim.control_rate",
+                f"{rate:g} Hz over sim.t_final = {built.t_final:g} s gives {events:.3g} "
+                f"sampling events (at most {MAX_EVENTS:.0e}, about 5 minutes here): lower "
+                "the rate or t_final",
+            )
+        ]
+    longest = min(1.0 / rate, 1.0 / built.sample_rate)
+    steps = events * max(1.0, np.ceil(longest / plant_step))
+    if steps > MAX_PLANT_STEPS:
+        return [
+            (
+                "sim.plant_step",
+                f"{plant_step:g} s gives {steps:.3g} plant steps over the run (at most "
+                f"{MAX_PLANT_STEPS:.0e}, about 5 minutes here): raise it",
+            )
+        ]
+    net = built.hardware.network
+    if net is not None:
+        n_f = len(built.loop.followers)
+        for key, slots in (("network.delay", net.in_flight), ("attacks", net.kept)):
+            if slots * n_f > MAX_PACKET_SLOTS:
+                what = ("delay + jitter", "in flight") if key == "network.delay" else (
+                    "a replay's lag", "of history")  # fmt: skip
+                return [
+                    (
+                        key,
+                        f"{what[0]} at the message rate keeps {slots:.3g} packets {what[1]} per "
+                        f"link (at most {MAX_PACKET_SLOTS / n_f:.3g}): shorten it",
+                    )
+                ]
+    return []
 
 
 def _longest_chunk(built: BuiltScenario) -> float:

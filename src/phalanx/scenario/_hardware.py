@@ -9,11 +9,12 @@ from __future__ import annotations
 import math
 from typing import Annotated, Any, Literal
 
-from pydantic import Field, model_validator
+from pydantic import Discriminator, Field, Tag, model_validator
 
 from ._types import (
     Duration,
     Finite,
+    Instant,
     Latency,
     NonNegative,
     Probability,
@@ -112,7 +113,16 @@ def _loss_table(value):
     return {"model": "bernoulli", "rate": value} if isinstance(value, int | float) else value
 
 
-LossSpec = Annotated[Bernoulli | GilbertElliott, Field(discriminator="model")]
+def _loss_model(value):
+    if isinstance(value, dict):
+        return value.get("model")
+    return getattr(value, "model", None)
+
+
+LossSpec = Annotated[
+    Annotated[Bernoulli, Tag("bernoulli")] | Annotated[GilbertElliott, Tag("gilbert-elliott")],
+    Discriminator(_loss_model),
+]
 
 
 class LinkOptions(Strict):
@@ -149,8 +159,8 @@ class NetworkSpec(LinkOptions):
 class _WindowAttack(Strict):
     transmitter: RobotId
     receiver: RobotId | None = None  # None: every follower of transmitter
-    start: Latency
-    end: Latency
+    start: Instant
+    end: Instant
 
     @model_validator(mode="after")
     def _window(self):

@@ -26,7 +26,7 @@ def _f64(values) -> jnp.ndarray:
 def actuators_of(scn: Scenario, follower_ids: list[int]) -> Actuators | None:
     """Every follower's motors; None if no follower has a limit or a lag."""
     specs = [scn.hardware_for(rid, "actuators") for rid in follower_ids]
-    if all(s is None for s in specs):
+    if all(s is None or (s.torque_limit is None and s.motor_lag is None) for s in specs):
         return None
     limit = [math.inf if s is None or s.torque_limit is None else s.torque_limit for s in specs]
     lags = [math.nan if s is None or s.motor_lag is None else s.motor_lag for s in specs]
@@ -55,6 +55,8 @@ def _sensors(scn: Scenario, follower_ids: list[int], robots) -> Sensors | None:
     noise = [[0.0] * 5 if s is None else s.values("noise") for s in specs]
     quantum = [[0.0] * 5 if s is None else s.values("quantum") for s in specs]
     counts = [0 if s is None or s.counts() is None else s.counts() for s in specs]
+    if not (np.any(noise) or np.any(quantum) or any(counts)):
+        return None  # exact sensors: the program of sensors left out, bit for bit
     encoders = None
     if any(counts):
         params = [_params(scn, r) for r in robots]
@@ -114,6 +116,9 @@ def _network(scn: Scenario, follower_ids: list[int], parent: dict[int, int]) -> 
     chains = [(o.loss or Bernoulli(model="bernoulli", rate=0.0)).chain() for o in opts]
     p_bad, p_good, loss_good, loss_bad = (list(c) for c in zip(*chains, strict=True))
     replay = _windows(scn, "replay", slot, parent)
+    dos = _windows(scn, "dos", slot, parent)
+    if not packet_attacks and max(every) == 1 and not np.any([delay, jitter, p_bad, loss_good]):
+        return None  # every packet at once, none lost: the program of no network, bit for bit
     packet = 1.0 / rate * min(every)
     in_flight = int(np.ceil(max(d + j for d, j in zip(delay, jitter, strict=True)) / packet)) + 2
     longest_lag = float(np.max(np.asarray(replay.lag), initial=0.0))
@@ -126,7 +131,7 @@ def _network(scn: Scenario, follower_ids: list[int], parent: dict[int, int]) -> 
         p_good=_f64(p_good),
         loss_good=_f64(loss_good),
         loss_bad=_f64(loss_bad),
-        dos=_windows(scn, "dos", slot, parent),
+        dos=dos,
         replay=replay,
         in_flight=in_flight,
         kept=kept,

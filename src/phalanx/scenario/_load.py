@@ -365,7 +365,8 @@ def _signal_slots(data: dict):
             yield f"leader.{field}[{i}]", leader[field], i
     for group in ("attacks", "disturbances"):
         for i, entry in enumerate(data.get(group, [])):
-            yield f"{group}[{i}].signal", entry, "signal"
+            if "signal" in entry:  # a packet attack (dos, replay) has none
+                yield f"{group}[{i}].signal", entry, "signal"
 
 
 def _resolve_signals(scn: Scenario, data: dict) -> bool:

@@ -89,15 +89,26 @@ class Events(NamedTuple):
 
 
 def event_table(
-    t_final: float, control_rate: float, offsets: tuple[float, ...], output_rate: float
+    t_final: float,
+    control_rate: float,
+    offsets: tuple[float, ...],
+    output_rate: float,
+    jumps: np.ndarray | None = None,
 ) -> Events:
     """Every event of a run over [0, t_final], in time order. The output times are those of the
-    continuous engine (`sample_times`), so the two engines' results share their time axis."""
+    continuous engine (`sample_times`), so the two engines' results share their time axis.
+    `jumps` (the vector field's discontinuities) are events too, and the step into one ends a
+    float before it, as the continuous engine's chunks do (`plan_chunks`): no step of the plant
+    solver evaluates a signal on both sides of a jump."""
     n_f = len(offsets)
     n_periods = int(np.floor(t_final * control_rate + 1e-9)) + 1
     starts = np.arange(n_periods) / control_rate
     outputs = sample_times(t_final, output_rate)
-    times, kinds = [outputs], [np.full(len(outputs), -2)]  # kind -2: output, -1: period start
+    # kind -3: a jump, -2: an output, -1: a period's start, j >= 0: follower j samples
+    times, kinds = [outputs], [np.full(len(outputs), -2)]
+    inner = np.zeros(0) if jumps is None else jumps[(jumps > 0.0) & (jumps < t_final)]
+    times.append(inner)
+    kinds.append(np.full(len(inner), -3))
     times.append(starts)
     kinds.append(np.full(n_periods, -1))
     for j, off in enumerate(offsets):
@@ -121,6 +132,9 @@ def event_table(
     record[group[kind == -2]] = True
     period = np.floor(time * control_rate + TIME_TOLERANCE).astype(np.int64)
     step = np.append(np.diff(time), 0.0)
+    at_jump = np.unique(group[kind == -3])
+    at_jump = at_jump[at_jump > 0]
+    step[at_jump - 1] = np.nextafter(time[at_jump], -np.inf) - time[at_jump - 1]
     return Events(time, step, control, broadcast, record, period, np.arange(n_e))
 
 
@@ -341,10 +355,15 @@ def initial_carry(loop: ClosedLoop, hw: Hardware, y0: FleetState, settings) -> C
     )
 
 
+MAX_CHUNK_EVENTS = 20_000  # the records of one compiled call stay within ~50 MB
+
+
 def _chunks(events: Events, segment: float) -> list[np.ndarray]:
-    """Event indices per chunk: [k segment, (k + 1) segment) of simulated time."""
+    """Event indices per chunk: [k segment, (k + 1) segment) of simulated time, split further
+    into pieces of at most MAX_CHUNK_EVENTS."""
     which = np.floor(events.time / segment + TIME_TOLERANCE).astype(int)
-    return [np.nonzero(which == k)[0] for k in np.unique(which)]
+    chunks = [np.nonzero(which == k)[0] for k in np.unique(which)]
+    return [c[i : i + MAX_CHUNK_EVENTS] for c in chunks for i in range(0, len(c), MAX_CHUNK_EVENTS)]
 
 
 def _padded(events: Events, idx: np.ndarray, width: int) -> tuple:
@@ -385,7 +404,8 @@ def integrate_sampled(
     at_start = failed_at_start(loop, y0, guards)
     if at_start is not None:
         return at_start
-    events = event_table(t_final, settings.control_rate, hw.offsets, sample_rate)
+    jumps = loop.discontinuities()
+    events = event_table(t_final, settings.control_rate, hw.offsets, sample_rate, jumps)
     n_sub = substeps(events, settings)
     chunks = _chunks(events, settings.segment)
     width = max(len(c) for c in chunks)
