@@ -308,7 +308,7 @@ def run(
         )
     table = _metrics(ds, window, shown=tuple(c for c, _, _ in RUN_COLUMNS))
     solver = {
-        "method": built.settings.method,
+        "method": ds.attrs["solver"],
         "steps": int(ds.attrs["num_steps"]),
         "rejected_steps": int(ds.attrs["num_rejected_steps"]),
     }
@@ -326,7 +326,8 @@ def run(
         console.print(
             _metrics_table(table, f"{scn.name}: per-follower metrics, {_window_text(table)}")
         )
-        console.print(f"solver: {solver['method']}, {solver['steps']} steps "
+        steps = "plant steps" if solver["method"].startswith("sampled") else "steps"
+        console.print(f"solver: {solver['method']}, {solver['steps']} {steps} "
                       f"({solver['rejected_steps']} rejected)")  # fmt: skip
         console.print("wrote: " + ", ".join(str(p) for p in written), highlight=False)
     if failure is not None:

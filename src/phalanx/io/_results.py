@@ -68,6 +68,14 @@ def git_commit() -> str:
         return "unknown"
 
 
+def solver_name(built) -> str:
+    """How the run was integrated: the continuous engine's method, or the sampled loop's."""
+    if built.sampled is None:
+        return built.settings.method
+    s = built.sampled
+    return f"sampled-data control at {s.control_rate:g} Hz, {s.plant_solver} between instants"
+
+
 def to_dataset(built: BuiltScenario, traj: Trajectory) -> xr.Dataset:
     """The Result of a run as a labelled Dataset (see docs/results.md)."""
     from .._disturbances import WHEELS
@@ -114,7 +122,7 @@ def to_dataset(built: BuiltScenario, traj: Trajectory) -> xr.Dataset:
         "status": "ok" if failure is None else "failed",
         "failure": "" if failure is None else failure.message(built.robot_ids),
         "t_final": built.t_final,
-        "solver": built.settings.method,
+        "solver": solver_name(built),
         "num_steps": traj.num_steps,
         "num_rejected_steps": traj.num_rejected,
         "solver_rtol": float(built.scenario.sim.rtol),
