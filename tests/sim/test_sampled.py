@@ -139,3 +139,24 @@ def test_a_guard_failure_keeps_the_samples_up_to_it():
     assert 0.1 < exc.time < 2.0
     assert float(exc.dataset.time[-1]) <= exc.time + 1e-12
     assert np.all(np.abs(exc.dataset.v.values[:-1]) <= 2.0)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "changes",
+    [
+        ('controller={kind="sliding-mode"}',),
+        ('controller={kind="kinematic"}',),
+        ('plant="kinematic"', "robots[1].velocity=[0.0, 0.0]", "robots[2].velocity=[0.0, 0.0]",
+         "robots[3].velocity=[0.0, 0.0]", "robots[4].velocity=[0.0, 0.0]"),
+    ],
+    ids=["sliding-mode", "kinematic", "velocity-plant"],
+)  # fmt: skip
+def test_every_controller_and_plant_runs_sampled_close_to_continuous(changes):
+    """At 1 kHz each kind's sampled run stays within 2 cm of its continuous run over 1 s: the
+    baselines' filtered velocity (`filtered_velocity_update`, shared by exact-model), and the
+    velocity plant, whose command is held with the controller's state (the secure controller's
+    own update is tested above; dsc-rbfn and secure-hardened are the same class)."""
+    continuous = px.simulate(_paper(*changes, t_final=1.0))
+    sampled = px.simulate(_paper(*changes, "sim.control_rate=1000", t_final=1.0))
+    assert _max_error(sampled, continuous) < 0.02
