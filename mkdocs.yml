@@ -8,6 +8,7 @@ theme:
 nav:
   - Home: index.md
   - Using phalanx from Python: python.md
+  - Reinforcement learning (Gymnasium): env.md
   - Controllers, plants and signals of your own: plugins.md
   - Scenario files: scenario-format.md
   - Results and metrics: results.md

@@ -138,6 +138,14 @@ def event_table(
     return Events(time, step, control, broadcast, record, period, np.arange(n_e))
 
 
+def run_event_table(loop: ClosedLoop, hw: Hardware, t_final: float, sample_rate: float,
+                    settings: SampledSettings) -> Events:  # fmt: skip
+    """The event table of a run (`integrate_sampled` and phalanx/env.py share it: the same
+    instants give the same plant steps)."""
+    return event_table(t_final, settings.control_rate, hw.offsets, sample_rate,
+                       loop.discontinuities())  # fmt: skip
+
+
 class Carry(NamedTuple):
     """What the scan carries from one event to the next."""
 
@@ -404,8 +412,7 @@ def integrate_sampled(
     at_start = failed_at_start(loop, y0, guards)
     if at_start is not None:
         return at_start
-    jumps = loop.discontinuities()
-    events = event_table(t_final, settings.control_rate, hw.offsets, sample_rate, jumps)
+    events = run_event_table(loop, hw, t_final, sample_rate, settings)
     n_sub = substeps(events, settings)
     chunks = _chunks(events, settings.segment)
     width = max(len(c) for c in chunks)
