@@ -136,9 +136,11 @@ def test_a_guard_failure_keeps_the_samples_up_to_it():
         px.simulate(scn)
     exc = info.value
     assert exc.quantity == "velocity (v, omega)" and exc.robot is not None
-    assert 0.1 < exc.time < 2.0
-    assert float(exc.dataset.time[-1]) <= exc.time + 1e-12
-    assert np.all(np.abs(exc.dataset.v.values[:-1]) <= 2.0)
+    assert 0.0 < exc.time < 2.0
+    ds = exc.dataset
+    assert float(ds.time[-1]) == pytest.approx(exc.time)  # the samples up to the failure
+    speeds = np.maximum(np.abs(ds.v.values), np.abs(ds.omega.values))
+    assert np.all(speeds[:-1] <= 2.0) and np.any(speeds[-1] > 2.0)
 
 
 @pytest.mark.slow

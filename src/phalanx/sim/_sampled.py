@@ -42,10 +42,10 @@ from ._simulate import (
     Guards,
     Trajectory,
     _diagnose,
-    _guard_violations,
     _interrupts_noted,
     failed_at_start,
     sample_times,
+    violations_of,
 )
 from ._solvers import FIXED_SOLVERS
 
@@ -236,10 +236,11 @@ def sense(loop, hw, guards, settings, carry: Carry, ev) -> tuple[Carry, Sensed]:
     read, the sensors' measurement. `ev` = (t, step, control, broadcast, period, number)."""
     t, _, control, broadcast, period, number = ev
     y = carry.y
-    bad = _guard_violations(loop, y, guards)
+    _, poses, velocities, geom, attack, received, m = loop._measure(t, y)
+    rows = np.array(loop.followers)  # the guards from the measurement's own truth
+    bad = violations_of(geom.l, poses[rows], velocities[rows], y, guards)
     violated = jnp.any(jnp.stack([jnp.any(v) for v in bad.values()]))
     first = violated & ~carry.failed
-    _, poses, velocities, geom, attack, received, m = loop._measure(t, y)
     key = jax.random.fold_in(hw.key, number)
     net = carry.net
     if hw.network is not None:

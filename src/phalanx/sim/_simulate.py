@@ -95,9 +95,15 @@ def _guard_violations(loop: ClosedLoop, y: FleetState, guards: Guards):
     pose, velocity = loop.follower_poses(y), loop.follower_velocities(y)
     lead_poses = jnp.concatenate([y.leader_pose[None], pose])[loop._stacked_rows()]
     geom = pair_geometry(lead_poses, pose, loop.sensor_offset)
+    return violations_of(geom.l, pose, velocity, y, guards)
+
+
+def violations_of(l: Array, pose: Array, velocity: Array, y: FleetState, guards: Guards):
+    """The guards on the followers' distances l (F,), poses (F, 3) and velocities (F, 2), and
+    on every leaf of the state being finite (for a caller that has them already)."""
     finite = jnp.stack([jnp.all(jnp.isfinite(leaf)) for leaf in jax.tree.leaves(y)])
     return {
-        "distance": geom.l < guards.min_distance,
+        "distance": l < guards.min_distance,
         "speed": jnp.any(jnp.abs(velocity) > guards.max_speed, axis=-1),
         "position": jnp.any(jnp.abs(pose[:, :2]) > guards.max_position, axis=-1),
         "finite": ~finite,
