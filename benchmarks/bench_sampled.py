@@ -3,7 +3,7 @@ process: compile time, run time (best of `repeats`), and their ratio.
 
 In sampled mode the controllers' 5,850 states change only at the sampling instants: the
 integrator between instants carries the 25 numbers of the bodies (sim/_sampled.py), with one
-RK4 step per 10 ms interval, inside one compiled scan per 4 s of simulated time.
+RK4 step per 10 ms interval, inside one compiled scan per 1,024 events.
 
     python benchmarks/bench_sampled.py [--rate 100] [--horizon 80] [--repeats 3]
 

@@ -133,9 +133,14 @@ def _network(scn: Scenario, follower_ids: list[int], parent: dict[int, int]) -> 
         loss_bad=_f64(loss_bad),
         dos=dos,
         replay=replay,
-        in_flight=in_flight,
-        kept=kept,
+        in_flight=_bucket(in_flight),
+        kept=_bucket(kept),
     )
+
+
+def _bucket(slots: int) -> int:
+    """A buffer size rounded up to a power of two: runs of other delays share the program."""
+    return 1 << int(np.ceil(np.log2(max(slots, 2))))
 
 
 def hardware_of(scn: Scenario, ids, followers, parent: dict[int, int]) -> Hardware | None:

@@ -60,7 +60,8 @@ class SampledSettings:
     plant_step: float = 0.01  # [s] the longest plant step between events
     plant_solver: str = "rk4"  # one of sim/_solvers.FIXED_SOLVERS
     exact_filters: bool = True  # linear controller filters exact; False: all forward Euler
-    segment: float = 4.0  # [s] events per compiled call (progress, partial results)
+    chunk_events: int = 1024  # events per compiled call (progress, partial results): a fixed
+    # number, so runs at other rates share the compiled program
 
     @property
     def period(self) -> float:
@@ -364,15 +365,13 @@ def initial_carry(loop: ClosedLoop, hw: Hardware, y0: FleetState, settings) -> C
     )
 
 
-MAX_CHUNK_EVENTS = 20_000  # the records of one compiled call stay within ~50 MB
-
-
-def _chunks(events: Events, segment: float) -> list[np.ndarray]:
-    """Event indices per chunk: [k segment, (k + 1) segment) of simulated time, split further
-    into pieces of at most MAX_CHUNK_EVENTS."""
-    which = np.floor(events.time / segment + TIME_TOLERANCE).astype(int)
-    chunks = [np.nonzero(which == k)[0] for k in np.unique(which)]
-    return [c[i : i + MAX_CHUNK_EVENTS] for c in chunks for i in range(0, len(c), MAX_CHUNK_EVENTS)]
+def _chunks(events: Events, chunk_events: int) -> tuple[list[np.ndarray], int]:
+    """(event indices per compiled call, the calls' common width): blocks of `chunk_events`
+    events, or, for a shorter run, one block as wide as the next power of two (the width is
+    what the compiled program depends on, so runs of other rates and lengths share it)."""
+    n = len(events.time)
+    width = min(chunk_events, 1 << max(0, int(np.ceil(np.log2(n)))))
+    return [np.arange(i, min(i + width, n)) for i in range(0, n, width)], width
 
 
 def _padded(events: Events, idx: np.ndarray, width: int) -> tuple:
@@ -415,8 +414,7 @@ def integrate_sampled(
         return at_start
     events = run_event_table(loop, hw, t_final, sample_rate, settings)
     n_sub = substeps(events, settings)
-    chunks = _chunks(events, settings.segment)
-    width = max(len(c) for c in chunks)
+    chunks, width = _chunks(events, settings.chunk_events)
     carry = initial_carry(loop, hw, y0, settings)
     pieces: list[Record] = []
     times: list[np.ndarray] = []
