@@ -42,8 +42,8 @@ from .sim._sampled import (
     Carry,
     Events,
     Hardware,
-    SampledSettings,
     Sensed,
+    Stepping,
     _event,
     _failure,
     act,
@@ -190,11 +190,11 @@ class _Static(NamedTuple):
     model: Any  # the non-array part of `_Model` (eqx.partition)
     model_layout: _Layout
     state_layout: _Layout
-    settings: SampledSettings
+    settings: Stepping
     n_sub: int
     slot: int
 
-    def fits(self, model: Any, dynamic: Any, settings: SampledSettings, n_sub: int) -> bool:
+    def fits(self, model: Any, dynamic: Any, settings: Stepping, n_sub: int) -> bool:
         """The step compiled for this takes the model (static part, arrays) given."""
         return (
             (self.settings, self.n_sub) == (settings, n_sub)
@@ -379,12 +379,13 @@ class FormationEnv(gym.Env[np.ndarray, np.ndarray]):
         the compiled step (kept while the engine's structure is unchanged: a new seed)."""
         _refuse_failed_start(built, self._scenario)
         assert built.hardware is not None and built.sampled is not None  # a control rate
-        hw, settings = built.hardware, built.sampled
+        hw, sampled = built.hardware, built.sampled
+        settings = sampled.stepping
         events = _run_events(built)
         model = self._model_of(built, events)
         dynamic, static_model = eqx.partition(model, eqx.is_array)
-        n_sub = substeps(events, settings)
-        carry = _initial_carry(built.loop, hw, built.y0, settings)
+        n_sub = substeps(events, sampled)
+        carry = _initial_carry(built.loop, hw, built.y0, sampled)
         old = self._static
         if old is None or not old.fits(static_model, dynamic, settings, n_sub):
             # what `sense` gives, as zeros: the input of the first call, which does not act

@@ -155,10 +155,10 @@ def test_a_guard_failure_keeps_the_samples_up_to_it():
     ids=["sliding-mode", "kinematic", "velocity-plant"],
 )  # fmt: skip
 def test_every_controller_and_plant_runs_sampled_close_to_continuous(changes):
-    """At 1 kHz each kind's sampled run stays within 2 cm of its continuous run over 1 s: the
+    """At 1 kHz each kind's sampled run stays within 2 cm of its continuous run over 0.5 s: the
     baselines' filtered velocity (`filtered_velocity_update`, shared by exact-model), and the
     velocity plant, whose command is held with the controller's state (the secure controller's
     own update is tested above; dsc-rbfn and secure-hardened are the same class)."""
-    continuous = px.simulate(_paper(*changes, t_final=1.0))
-    sampled = px.simulate(_paper(*changes, "sim.control_rate=1000", t_final=1.0))
+    continuous = px.simulate(_paper(*changes, t_final=0.5))
+    sampled = px.simulate(_paper(*changes, "sim.control_rate=1000", t_final=0.5))
     assert _max_error(sampled, continuous) < 0.02

@@ -16,8 +16,8 @@ base = "paper-sine"
 set = ["sim.t_final=1.0", "sim.control_rate=100"]
 metrics_t_start = 0.5
 
-[grid]
-"network.delay" = [0.0, 0.05]
+[grid]   # one compiled program: the packet buffers of 10 and 50 ms have one size
+"network.delay" = [0.01, 0.05]
 "network.loss" = [0.0, 0.3]
 """
 

@@ -100,7 +100,7 @@ class FollowerController(eqx.Module):
         refused."""
         raise NotImplementedError(f"{type(self).__name__} gives no velocity command")
 
-    def sampled_update(self, state, state_dot, period: float, exact_filters: bool):
+    def sampled_update(self, state, state_dot, period: float | Array, exact_filters: bool):
         """The state one control period later with the measurement held, for sampled-data
         control (`sim.control_rate`, sim/_sampled.py): forward Euler, x + h x'. A controller
         whose state holds linear filters overrides it to integrate them exactly when

@@ -18,7 +18,7 @@ def filter_rate(alpha_f: Array, alpha: Array, time_constant: Array) -> Array:
     return (alpha - alpha_f) / time_constant
 
 
-def filter_step(x: Array, rate: Array, time_constant: Array, period: float) -> Array:
+def filter_step(x: Array, rate: Array, time_constant: Array, period: float | Array) -> Array:
     """x one sampling period h later under x' = rate = (target - x)/T with the target held
     (sampled-data control): x + (target - x)(1 - exp(-h/T)) = x + h rate (1 - exp(-z))/z,
     z = h/T, the exact solution; forward Euler would take x + h rate (unstable for h > 2T)."""

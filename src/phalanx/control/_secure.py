@@ -135,7 +135,11 @@ class SecureController(FollowerController):
         )
 
     def sampled_update(
-        self, state: SecureState, state_dot: SecureState, period: float, exact_filters: bool
+        self,
+        state: SecureState,
+        state_dot: SecureState,
+        period: float | Array,
+        exact_filters: bool,
     ) -> SecureState:
         """Forward Euler for theta_r, a_hat and W; the DSC filter (11) and the compensation
         filter exactly under the held input when `exact_filters`."""

@@ -156,4 +156,5 @@ def hardware_of(scn: Scenario, ids, followers, parent: dict[int, int]) -> Hardwa
         sensors=_sensors(scn, follower_ids, robots),
         network=_network(scn, follower_ids, parent),
         key=key,
+        period=jnp.asarray(1.0 / scn.sim.control_rate),
     )

@@ -67,6 +67,20 @@ class SampledSettings:
     def period(self) -> float:
         return 1.0 / self.control_rate
 
+    @property
+    def stepping(self) -> Stepping:
+        """What the compiled program depends on (the rate and the period are its inputs, so
+        runs at other rates share it)."""
+        return Stepping(self.plant_solver, self.exact_filters)
+
+
+@dataclasses.dataclass(frozen=True)
+class Stepping:
+    """The static part of SampledSettings: the plant solver and the controllers' update rule."""
+
+    plant_solver: str
+    exact_filters: bool
+
 
 class Hardware(eqx.Module):
     """The parts of a built robot that only a sampled loop has (docs/hardware.md)."""
@@ -75,6 +89,7 @@ class Hardware(eqx.Module):
     sensors: Sensors | None  # None: exact measurements
     network: Network | None  # None: each packet arrives at once, none is lost
     key: Array  # PRNG key of the run's noise, loss and jitter (from sim.seed)
+    period: Array  # [s] the control period 1/control_rate (an input, not a constant)
 
 
 class Events(NamedTuple):
@@ -197,9 +212,9 @@ def _bodies_rates(t: Array, z: _Bodies, args) -> _Bodies:
     return _Bodies(leader, plants, loop.motor_rates(tau, z.motors), angles)
 
 
-def _advance_bodies(loop, hw, ctrl, tau, z: _Bodies, t0, dt, settings: SampledSettings, n: int):
+def _advance_bodies(loop, hw, ctrl, tau, z: _Bodies, t0, dt, stepping: Stepping, n: int):
     """`n` fixed steps of the plant solver over [t0, t0 + dt] (dt = 0: unchanged)."""
-    solver = FIXED_SOLVERS[settings.plant_solver]()
+    solver = FIXED_SOLVERS[stepping.plant_solver]()
     term = diffrax.ODETerm(_bodies_rates)  # type: ignore[arg-type]
     args = (loop, hw, ctrl, tau)
     h = dt / n
@@ -214,12 +229,13 @@ def _advance_bodies(loop, hw, ctrl, tau, z: _Bodies, t0, dt, settings: SampledSe
     return jax.lax.fori_loop(0, n, one, z) if n > 1 else one(0, z)
 
 
-def _controller_update(loop: ClosedLoop, ctrl: tuple, dots: tuple, mask, settings) -> tuple:
+def _controller_update(loop: ClosedLoop, hw: Hardware, ctrl: tuple, dots: tuple, mask,
+                       stepping: Stepping) -> tuple:  # fmt: skip
     """Each group's states one period on where its followers sample, unchanged elsewhere."""
     out = []
     for g, state, dot in zip(loop.controllers, ctrl, dots, strict=True):
         update = jax.vmap(type(g.controller).sampled_update, in_axes=(0, 0, 0, None, None))
-        new = update(g.controller, state, dot, settings.period, settings.exact_filters)
+        new = update(g.controller, state, dot, hw.period, stepping.exact_filters)
         out.append(_rows_where(mask[np.array(g.slots)], new, state))
     return tuple(out)
 
@@ -232,7 +248,7 @@ class Sensed(NamedTuple):
     true: tuple  # (poses, velocities, geometry, attack): the truth, for the record
 
 
-def sense(loop, hw, guards, settings, carry: Carry, ev) -> tuple[Carry, Sensed]:
+def sense(loop, hw, guards, stepping: Stepping, carry: Carry, ev) -> tuple[Carry, Sensed]:
     """The first half of an event: the guards, the packets sent and delivered, the encoders
     read, the sensors' measurement. `ev` = (t, step, control, broadcast, period, number)."""
     t, _, control, broadcast, period, number = ev
@@ -252,7 +268,7 @@ def sense(loop, hw, guards, settings, carry: Carry, ev) -> tuple[Carry, Sensed]:
     counts, encoder_velocity = carry.counts, None
     if carry.angles is not None:
         now = hw.sensors.encoders.count(carry.angles)
-        encoder_velocity = hw.sensors.encoders.body_velocity(now, carry.counts, settings.period)
+        encoder_velocity = hw.sensors.encoders.body_velocity(now, carry.counts, hw.period)
         counts = _rows_where(control, now, carry.counts)
     if hw.sensors is not None:
         m = hw.sensors.measure(m, jax.random.fold_in(key, 0), encoder_velocity)
@@ -266,7 +282,7 @@ def sense(loop, hw, guards, settings, carry: Carry, ev) -> tuple[Carry, Sensed]:
     return carry, Sensed(m, received, (poses, velocities, geom, attack))
 
 
-def act(loop, hw, settings, n_sub, carry: Carry, ev, sensed: Sensed, action=None):
+def act(loop, hw, stepping: Stepping, n_sub, carry: Carry, ev, sensed: Sensed, action=None):
     """The second half: the followers due compute and hold their torques and advance their
     states, the event is recorded, the bodies move to the next event. `action` = (mask (F,),
     torques (F, 2)) replaces the masked followers' controller torques (phalanx/env.py)."""
@@ -276,14 +292,14 @@ def act(loop, hw, settings, n_sub, carry: Carry, ev, sensed: Sensed, action=None
     tau_new, dots, sig_new = loop._control(y, m, received)
     if action is not None:
         tau_new = _rows_where(action[0], action[1], tau_new)
-    ctrl = _controller_update(loop, y.ctrl, dots, control, settings)
+    ctrl = _controller_update(loop, hw, y.ctrl, dots, control, stepping)
     tau = _rows_where(control, tau_new, carry.tau)
     signals = _rows_where(control, sig_new, carry.signals)
     used = _rows_where(control, received, carry.received)
     poses, velocities, geom, attack = sensed.true
     record = _record(loop, t, poses, velocities, geom, m, signals, tau, attack, used)
     z = _Bodies(y.leader_pose, y.plants, y.motors, carry.angles)
-    z = _advance_bodies(loop, hw, ctrl, tau, z, t, jnp.where(carry.failed, 0.0, dt), settings,
+    z = _advance_bodies(loop, hw, ctrl, tau, z, t, jnp.where(carry.failed, 0.0, dt), stepping,
                         n_sub)  # fmt: skip
     carry = carry._replace(
         y=FleetState(z.leader_pose, z.plants, ctrl, z.motors),
@@ -295,10 +311,10 @@ def act(loop, hw, settings, n_sub, carry: Carry, ev, sensed: Sensed, action=None
     return carry, record
 
 
-def _event(loop, hw, guards, settings, n_sub, carry: Carry, ev, action=None):
+def _event(loop, hw, guards, stepping: Stepping, n_sub, carry: Carry, ev, action=None):
     """One event: `sense`, then `act`."""
-    carry, sensed = sense(loop, hw, guards, settings, carry, ev)
-    return act(loop, hw, settings, n_sub, carry, ev, sensed, action)
+    carry, sensed = sense(loop, hw, guards, stepping, carry, ev)
+    return act(loop, hw, stepping, n_sub, carry, ev, sensed, action)
 
 
 def _record(loop, t, poses, velocities, geom, m, signals, tau, attack, received) -> Record:
@@ -328,10 +344,11 @@ def _record(loop, t, poses, velocities, geom, m, signals, tau, attack, received)
 
 
 @eqx.filter_jit
-def run_events(loop, hw, carry: Carry, events, guards, settings, n_sub: int, action=None):
+def run_events(loop, hw, carry: Carry, events, guards, stepping: Stepping, n_sub: int,
+               action=None):  # fmt: skip
     """A chunk of events in one compiled scan: (the carry after it, the record of every event)."""
     return jax.lax.scan(
-        lambda c, ev: _event(loop, hw, guards, settings, n_sub, c, ev, action), carry, events
+        lambda c, ev: _event(loop, hw, guards, stepping, n_sub, c, ev, action), carry, events
     )
 
 
@@ -391,9 +408,11 @@ def _padded(events: Events, idx: np.ndarray, width: int) -> tuple:
 
 
 def substeps(events: Events, settings: SampledSettings) -> int:
-    """Plant steps per event interval: enough that none is longer than `plant_step`."""
+    """Plant steps per event interval: enough that none is longer than `plant_step`, rounded
+    up to a power of two (the count is compiled in: runs at nearby rates share the program)."""
     longest = float(np.max(events.step, initial=0.0))
-    return max(1, int(np.ceil(longest / settings.plant_step - 1e-9)))
+    needed = max(1, int(np.ceil(longest / settings.plant_step - 1e-9)))
+    return 1 << int(np.ceil(np.log2(needed)))
 
 
 def integrate_sampled(
@@ -424,7 +443,7 @@ def integrate_sampled(
         try:
             for idx in chunks:
                 carry, records = run_events(
-                    loop, hw, carry, _padded(events, idx, width), guards, settings, n_sub
+                    loop, hw, carry, _padded(events, idx, width), guards, settings.stepping, n_sub
                 )
                 records = jax.device_get(records)
                 keep = events.record[idx]

@@ -85,7 +85,7 @@ def filtered_velocity_update(
     state: FilteredVelocityState,
     state_dot: FilteredVelocityState,
     filter_time: Array,
-    period: float,
+    period: float | Array,
     exact_filters: bool,
 ) -> FilteredVelocityState:
     """One sampling period of the filter (sampled-data control): exact under the held
