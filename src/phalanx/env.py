@@ -384,7 +384,7 @@ class FormationEnv(gym.Env[np.ndarray, np.ndarray]):
         events = _run_events(built)
         model = self._model_of(built, events)
         dynamic, static_model = eqx.partition(model, eqx.is_array)
-        n_sub = substeps(events, sampled)
+        n_sub = substeps(events, sampled, built.loop)
         carry = _initial_carry(built.loop, hw, built.y0, sampled)
         old = self._static
         if old is None or not old.fits(static_model, dynamic, settings, n_sub):

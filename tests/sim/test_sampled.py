@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import phalanx as px
-from phalanx.sim._sampled import event_table
+from phalanx.sim._sampled import event_table, substeps
 
 VARS = ("x", "y", "theta", "v", "omega", "e1", "e2", "tau", "received_v", "received_w")
 
@@ -162,3 +162,14 @@ def test_every_controller_and_plant_runs_sampled_close_to_continuous(changes):
     continuous = px.simulate(_paper(*changes, t_final=0.5))
     sampled = px.simulate(_paper(*changes, "sim.control_rate=1000", t_final=0.5))
     assert _max_error(sampled, continuous) < 0.02
+
+
+def test_a_stiff_motor_lag_gets_plant_steps_of_its_own():
+    """A 2 ms lag in one 10 ms RK4 step (h/T = 5) diverges at once; the plant steps are cut
+    to half the lag, and the run follows the lag-free one closely."""
+    lagged = _paper("sim.control_rate=100", "actuators.motor_lag=0.002", t_final=1.0)
+    built = px.build(lagged)
+    events = event_table(1.0, 100.0, built.hardware.offsets, 100.0)
+    assert substeps(events, built.sampled, built.loop) == 16  # 10 ms / 1 ms, up to 2^4
+    free = px.simulate(_paper("sim.control_rate=100", t_final=1.0))
+    assert _max_error(px.simulate(lagged), free) < 0.01

@@ -407,11 +407,20 @@ def _padded(events: Events, idx: np.ndarray, width: int) -> tuple:
     )
 
 
-def substeps(events: Events, settings: SampledSettings) -> int:
-    """Plant steps per event interval: enough that none is longer than `plant_step`, rounded
-    up to a power of two (the count is compiled in: runs at nearby rates share the program)."""
+LAG_STEPS = 2  # plant steps per motor time constant at least: the lag is a stiff mode
+
+
+def substeps(events: Events, settings: SampledSettings, loop: ClosedLoop) -> int:
+    """Plant steps per event interval: enough that none is longer than `plant_step`, nor than
+    half the fastest motor lag (RK4 is stable to h/T = 2.785; a 2 ms lag in one 10 ms step
+    diverges), rounded up to a power of two (the count is compiled in: runs at nearby rates
+    share the program)."""
     longest = float(np.max(events.step, initial=0.0))
-    needed = max(1, int(np.ceil(longest / settings.plant_step - 1e-9)))
+    step = settings.plant_step
+    lags = None if loop.actuators is None else loop.actuators.lag
+    if lags is not None and np.any(np.isfinite(np.asarray(lags))):
+        step = min(step, float(np.nanmin(np.asarray(lags))) / LAG_STEPS)
+    needed = max(1, int(np.ceil(longest / step - 1e-9)))
     return 1 << int(np.ceil(np.log2(needed)))
 
 
@@ -432,7 +441,7 @@ def integrate_sampled(
     if at_start is not None:
         return at_start
     events = run_event_table(loop, hw, t_final, sample_rate, settings)
-    n_sub = substeps(events, settings)
+    n_sub = substeps(events, settings, loop)
     chunks, width = _chunks(events, settings.chunk_events)
     carry = initial_carry(loop, hw, y0, settings)
     pieces: list[Record] = []
