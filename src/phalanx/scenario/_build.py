@@ -405,9 +405,9 @@ def _sampled_problems(built: BuiltScenario) -> list[tuple[str, str]]:
             )
         ]
     longest = min(1.0 / rate, 1.0 / built.sample_rate)
-    lags = None if built.loop.actuators is None else np.asarray(built.loop.actuators.lag)
-    if lags is not None and np.any(np.isfinite(lags)):
-        plant_step = min(plant_step, float(np.nanmin(lags)) / 2)  # sim/_sampled.substeps
+    lags = None if built.loop.actuators is None else built.loop.actuators.lag
+    if lags is not None and np.any(np.isfinite(np.asarray(lags))):
+        plant_step = min(plant_step, float(np.nanmin(np.asarray(lags))) / 2)  # as in substeps
     steps = events * max(1.0, np.ceil(longest / plant_step))
     if steps > MAX_PLANT_STEPS:
         return [
