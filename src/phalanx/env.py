@@ -5,16 +5,17 @@ formation as the scenario says, stepped at that follower's sampling instants (do
     obs, info = env.reset(seed=0)
     obs, reward, terminated, truncated, info = env.step(np.array([1.0, -1.0]))  # [N m]
 
-This is the sampled-data engine (sim/_sampled.py) cut at one follower's samples, not a model
-of its own: the same event table as `phalanx.simulate` (every follower's sampling instants,
-the output times, the leaders' broadcasts), the same `sense` and `act` of each event. At the
-agent's sample k the env returns what `sense` gave that follower (its sensors, its network);
-`step` then runs `act` with the agent's torque in place of its controller's, and every event
-up to its sample k + 1 (the other followers acting on their own controllers), then `sense`
-there. A policy that sends the follower's own controller torques therefore reproduces
-`simulate` (tests/env/test_env.py). Each step is one compiled call; the events between two
-samples of the agent are precomputed on the host per step and padded to a fixed width with
-skipped events (with staggered phases other followers' instants fall in between).
+This is the sampled-data engine cut at one follower's samples, not a model of its own: the
+same event table as `phalanx.simulate` (every follower's sampling instants, the output times,
+the leaders' broadcasts) and the same public step of phalanx.sim (`sense`, `control`,
+`advance`) at each event. At the agent's sample k the env returns what `sense` gave that
+follower (its sensors, its network); `step` then runs `control` and `advance` with the
+agent's torque in place of its controller's, and every event up to its sample k + 1 (the
+other followers acting on their own controllers), then `sense` there. A policy that sends
+the follower's own controller torques therefore reproduces `simulate` (tests/env/test_env.py).
+Each step is one compiled call; the events between two samples of the agent are precomputed
+on the host per step and padded to a fixed width with skipped events (with staggered phases
+other followers' instants fall in between).
 """
 
 from __future__ import annotations
@@ -37,22 +38,25 @@ from .formation._geometry import wrap_angle
 from .scenario._build import BuiltScenario
 from .scenario._load import load_scenario
 from .scenario._schema import SEED_MAX, Scenario
-from .sim._closed_loop import ClosedLoop
-from .sim._sampled import (
-    Carry,
+from .sim import (
+    ClosedLoop,
     Events,
+    Guards,
     Hardware,
+    Layout,
     Sensed,
     Stepping,
-    _event,
-    _failure,
-    act,
-    initial_carry,
+    StepState,
+    advance,
+    control,
+    event,
+    failed_at_start,
+    failure_of,
+    initial_state,
     run_event_table,
     sense,
     substeps,
 )
-from .sim._simulate import Guards, failed_at_start
 
 OBSERVATION = (
     ("l", "m", "leader distance, measured (eq. 1)"),
@@ -115,7 +119,7 @@ class _State(NamedTuple):
     """What the env holds between calls: the engine's carry just after `sense` at the agent's
     sample, and what that `sense` gave (the measurement its action answers)."""
 
-    carry: Carry
+    carry: StepState
     sensed: Sensed
 
 
@@ -131,52 +135,11 @@ def _schedule(events: Events, slot: int) -> tuple[np.ndarray, np.ndarray, np.nda
     return samples, between, live
 
 
-class _Layout:
-    """How a pytree is laid out in one flat buffer per dtype. A compiled call costs a few
-    microseconds per argument and per result array, and the engine's model and carry have
-    some two hundred (paper-sine): packed, a step passes six and returns three, which took
-    its time from about 0.9 ms to 0.5 ms."""
-
-    def __init__(self, tree) -> None:
-        leaves, treedef = jax.tree.flatten(tree)
-        self.treedef: Any = treedef
-        self.dtypes = tuple(sorted({jnp.result_type(a).name for a in leaves}))
-        ends = dict.fromkeys(self.dtypes, 0)
-        self.slots = []  # per leaf: (buffer, start, shape, dtype)
-        for a in leaves:
-            dtype = jnp.result_type(a).name
-            self.slots.append((self.dtypes.index(dtype), ends[dtype], np.shape(a), dtype))
-            ends[dtype] += int(np.size(a))
-
-    def pack(self, tree) -> tuple[Array, ...]:
-        """The leaves of `tree` (of this layout) as one 1-D array per dtype."""
-        leaves = jax.tree.leaves(tree)
-        groups: list[list] = [[] for _ in self.dtypes]
-        for a, (b, *_rest) in zip(leaves, self.slots, strict=True):
-            groups[b].append(jnp.ravel(jnp.asarray(a, dtype=self.dtypes[b])))
-        return tuple(jnp.concatenate(g) for g in groups)
-
-    def unpack(self, buffers: tuple[Array, ...]):
-        """The pytree back from `pack`'s buffers (static slices: free inside a jit)."""
-        leaves = [
-            buffers[b][start : start + int(np.prod(shape, dtype=int))].reshape(shape)
-            for b, start, shape, _ in self.slots
-        ]
-        return jax.tree.unflatten(self.treedef, leaves)
-
-    def matches(self, tree) -> bool:
-        """`tree` has this layout (so a compiled step made for it takes `tree`'s buffers)."""
-        leaves, treedef = jax.tree.flatten(tree)
-        return treedef == self.treedef and [
-            (np.shape(a), jnp.result_type(a).name) for a in leaves
-        ] == [(shape, dtype) for _, _, shape, dtype in self.slots]
-
-
 def _readout(sensed: Sensed, failed: Array, slot: int) -> Array:
     """(observation (12,), true e1, true e2, failed) in one vector: one transfer per step.
-    e1 and e2 are those `simulate` records (sim/_sampled._record)."""
+    e1 and e2 are those `simulate` records (phalanx.sim.record_of)."""
     m, got = sensed.measurement, sensed.received[slot]
-    geom = sensed.true[2]
+    geom = sensed.truth.geometry
     e1 = geom.l[slot] - m.l_d[slot]
     e2 = wrap_angle(geom.psi[slot] - m.psi_d[slot])
     own = jnp.stack([m.l[slot], m.phi[slot], m.theta[slot], *m.velocity[slot]])
@@ -188,8 +151,8 @@ class _Static(NamedTuple):
     """What the compiled step is specialised to (a change compiles it anew)."""
 
     model: Any  # the non-array part of `_Model` (eqx.partition)
-    model_layout: _Layout
-    state_layout: _Layout
+    model_layout: Layout
+    state_layout: Layout
     settings: Stepping
     n_sub: int
     slot: int
@@ -205,9 +168,10 @@ class _Static(NamedTuple):
 
 def _advance(static: _Static, model_buffers, state_buffers, target: Array, action: Array):
     """Sample `target - 1` -> sample `target` of the agent's follower (target 0: t = 0 -> its
-    first sample, no action): `act` with `action` in place of its controller's torque, every
-    event in between (`_event`, the other followers on their controllers), `sense` at the
-    target. The engine's own functions, so that the env is `simulate` cut at these samples."""
+    first sample, no action): `control` and `advance` with `action` in place of its
+    controller's torque, every event in between (`event`, the other followers on their
+    controllers), `sense` at the target. The engine's own public step, so that the env is
+    `simulate` cut at these samples."""
     model: _Model = eqx.combine(static.model_layout.unpack(model_buffers), static.model)
     state: _State = static.state_layout.unpack(state_buffers)
     loop, hw, guards = model.loop, model.hardware, model.guards
@@ -221,22 +185,23 @@ def _advance(static: _Static, model_buffers, state_buffers, target: Array, actio
 
     def act_now(carry):
         ev = row(model.samples[jnp.maximum(target - 1, 0)])
-        return act(loop, hw, settings, n_sub, carry, ev, state.sensed, agent)[0]
+        carry = control(loop, hw, settings, carry, ev, state.sensed, agent)[0]
+        return advance(loop, hw, settings, n_sub, carry, ev)
 
     carry = jax.lax.cond(target > 0, act_now, lambda c: c, state.carry)
 
     def one(carry, k_live):
         k, live = k_live
-        run = lambda c: _event(loop, hw, guards, settings, n_sub, c, row(k))[0]  # noqa: E731
+        run = lambda c: event(loop, hw, guards, settings, n_sub, c, row(k))[0]  # noqa: E731
         return jax.lax.cond(live, run, lambda c: c, carry), None
 
     carry, _ = jax.lax.scan(one, carry, (model.between[target], model.live[target]))
-    carry, sensed = sense(loop, hw, guards, settings, carry, row(model.samples[target]))
+    carry, sensed = sense(loop, hw, guards, carry, row(model.samples[target]))
     new = static.state_layout.pack(_State(carry, sensed))
     return new, _readout(sensed, carry.failed, slot)
 
 
-_initial_carry = eqx.filter_jit(initial_carry)
+_initial_state = eqx.filter_jit(initial_state)
 
 
 class FormationEnv(gym.Env[np.ndarray, np.ndarray]):
@@ -283,8 +248,8 @@ class FormationEnv(gym.Env[np.ndarray, np.ndarray]):
         self.follower = follower
         self.slot = _slot_of(built, follower)
         self.torque_bound = _torque_bound(built.loop, self.slot, torque_bound)  # [N m]
-        assert built.sampled is not None  # the scenario has a control rate
-        self.period = built.sampled.period  # [s]
+        assert built.hardware is not None  # the scenario has a control rate
+        self.period = float(built.hardware.period)  # [s]
         self._static: _Static | None = None
         self._program: Any = None
         self._built: BuiltScenario | None = None
@@ -385,16 +350,15 @@ class FormationEnv(gym.Env[np.ndarray, np.ndarray]):
         model = self._model_of(built, events)
         dynamic, static_model = eqx.partition(model, eqx.is_array)
         n_sub = substeps(events, sampled, built.loop)
-        carry = _initial_carry(built.loop, hw, built.y0, sampled)
+        carry = _initial_state(built.loop, hw, built.y0)
         old = self._static
         if old is None or not old.fits(static_model, dynamic, settings, n_sub):
             # what `sense` gives, as zeros: the input of the first call, which does not act
             ev0 = tuple(jnp.asarray(column[0]) for column in model.events)
-            shapes = eqx.filter_eval_shape(sense, built.loop, hw, built.guards, settings, carry,
-                                           ev0)[1]  # fmt: skip
+            shapes = eqx.filter_eval_shape(sense, built.loop, hw, built.guards, carry, ev0)[1]
             self._sensed0 = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), shapes)
             state0 = _State(carry, self._sensed0)
-            old = _Static(static_model, _Layout(dynamic), _Layout(state0), settings, n_sub,
+            old = _Static(static_model, Layout(dynamic), Layout(state0), settings, n_sub,
                           self.slot)  # fmt: skip
             self._static, self._program = old, jax.jit(functools.partial(_advance, old))
         state0 = _State(carry, self._sensed0)
@@ -462,7 +426,7 @@ class FormationEnv(gym.Env[np.ndarray, np.ndarray]):
         assert self._state is not None and self._static is not None
         with jax.enable_x64(True):
             carry = self._static.state_layout.unpack(self._state).carry
-            return _failure(built.loop, carry, built.guards).message(built.robot_ids)
+            return failure_of(built.loop, carry, built.guards).message(built.robot_ids)
 
 
 def _sampled_scenario(scenario: Scenario | str, control_rate: float | None) -> Scenario:
@@ -486,9 +450,7 @@ def _run_events(built: BuiltScenario) -> Events:
     the same plant steps, so the env is `simulate` and not an approximation of it (the
     reproduction test fails if the two tables part)."""
     assert built.hardware is not None and built.sampled is not None
-    return run_event_table(
-        built.loop, built.hardware, built.t_final, built.sample_rate, built.sampled
-    )
+    return run_event_table(built.loop, built.hardware, built.t_final, built.sample_rate)
 
 
 def _refuse_failed_start(built: BuiltScenario, scenario: Scenario) -> None:

@@ -51,7 +51,7 @@ def _secure_policy(env: FormationEnv):
     @jax.jit
     def step(state, m, received):
         tau, state_dot, _ = ctrl(state, m, received)
-        next_state = ctrl.sampled_update(state, state_dot, settings.period, settings.exact_filters)
+        next_state = ctrl.sampled_update(state, state_dot, env.period, settings.exact_filters)
         return tau, next_state
 
     return ctrl.initial_state, step

@@ -55,7 +55,7 @@ class Encoders(eqx.Module):
         """(F, 2) the counters' readings of the wheel angles."""
         return jnp.floor(angles / self.resolution[:, None])
 
-    def body_velocity(self, counts: Array, previous: Array, period: float) -> Array:
+    def body_velocity(self, counts: Array, previous: Array, period: float | Array) -> Array:
         """(F, 2) (v, omega) estimated from two readings one control period apart."""
         speeds = (counts - previous) * self.resolution[:, None] / period
         r, R = self.wheel_radius, self.half_track

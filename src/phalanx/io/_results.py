@@ -72,8 +72,8 @@ def solver_name(built) -> str:
     """How the run was integrated: the continuous engine's method, or the sampled loop's."""
     if built.sampled is None:
         return built.settings.method
-    s = built.sampled
-    return f"sampled-data control at {s.control_rate:g} Hz, {s.plant_solver} between instants"
+    rate = float(built.hardware.control_rate)
+    return f"sampled-data control at {rate:g} Hz, {built.sampled.plant_solver} between instants"
 
 
 def to_dataset(built: BuiltScenario, traj: Trajectory) -> xr.Dataset:

@@ -11,11 +11,18 @@ drives a torque plant with its torques and a velocity plant with its `velocity_c
 function of its own state only (a strictly proper output, so the loop has no algebraic loop).
 `disturbance` is the wheel torque disturbance tau_d of eq. (3), zero for a velocity plant.
 
-The closed loop talks to plants only through these four methods, each for one robot (the loop
-vmaps a group of robots of one plant). A plant integrated by its own engine, whose step is not
-an ODE right-hand side, fits the same seam with a `step(state, command, dt)` in place of
-`rates`, driven by the sampled-data loop (one integration chunk per control sample); the
-continuous engine of sim/ needs `rates`.
+The closed loop talks to plants only through these methods, each for one robot (the loop vmaps
+a group of robots of one plant). `stepping` says how the body moves between two instants:
+
+    "rates"  `rates` is an ODE right-hand side, integrated by diffrax (every engine)
+    "step"   plant.step(state, command, disturbance, dt) -> the state dt later, a pure JAX
+             function (a discrete-time model); driven by the sampled-data engines only
+    "host"   the body is stepped outside JAX (a physics engine): `host_world()` gives an object
+             whose `step(states, commands, disturbances, dt)` moves the whole group on the host
+             (numpy in and out); driven by the host-loop engine only (sim/_host_loop.py)
+
+A stepped body is refused by the continuous engine (it needs `sim.control_rate`). The step seam
+these plug into is sim/_step.py (sense, control, advance; docs/plugins.md).
 """
 
 from __future__ import annotations
@@ -32,6 +39,7 @@ class Plant(eqx.Module):
     """Abstract base of a robot body (docs/plugins.md); leaves may carry a leading robot axis."""
 
     input: ClassVar[Literal["torque", "velocity"]]
+    stepping: ClassVar[Literal["rates", "step", "host"]] = "rates"
 
     @abc.abstractmethod
     def initial_state(self, pose: Vec3, velocity: Vec2) -> Any:
@@ -45,6 +53,23 @@ class Plant(eqx.Module):
     def velocity(self, state: Any, command: Vec2 | None) -> Vec2:
         """(v [m/s], omega [rad/s]); `command` is given to velocity plants only."""
 
-    @abc.abstractmethod
     def rates(self, state: Any, command: Vec2, disturbance: Vec2) -> Any:
-        """The time derivative of `state` under `command` and the wheel disturbance."""
+        """The time derivative of `state` under `command` and the wheel disturbance (a plant
+        whose `stepping` is "rates" must define it)."""
+        raise NotImplementedError(
+            f"{type(self).__name__} is stepped ({type(self).stepping!r}): it has no ODE "
+            "right-hand side; run it with sim.control_rate"
+        )
+
+    def step(self, state: Any, command: Vec2, disturbance: Vec2, dt: Any) -> Any:
+        """The state `dt` later under `command` and `disturbance`, both held (a plant whose
+        `stepping` is "step" must define it; pure JAX, so the sampled engine can scan it)."""
+        raise NotImplementedError(f"{type(self).__name__} has no discrete step")
+
+    def host_world(self) -> Any:
+        """For `stepping = "host"`: the host-side object that steps this group of bodies
+        (`self` carries a leading robot axis). Its `step(states, commands, disturbances, dt)`
+        takes numpy states (leading axis: the group), commands (G, 2) held over dt, the
+        disturbance at each of `substeps(dt)` substeps (n, G, 2), and returns the states dt
+        later; `substeps(dt) -> n`."""
+        raise NotImplementedError(f"{type(self).__name__} is not stepped on the host")

@@ -22,7 +22,7 @@ from .._signals import Signal, SignalSum, SmoothStep
 from ..formation._reference import FormationReference, ReferenceChange
 from ..network._attacks import FIELDS, LinkAttack, NetworkAttacks
 from ..robots._leader import VelocityProfile
-from ..sim import _cost
+from ..sim import Hardware, SampledSettings, _cost
 from ..sim._closed_loop import (
     ClosedLoop,
     ControllerGroup,
@@ -30,7 +30,6 @@ from ..sim._closed_loop import (
     PlantGroup,
     initial_fleet_state,
 )
-from ..sim._sampled import Hardware, SampledSettings
 from ..sim._simulate import Guards, SolverSettings, segment_splits
 from ._hardware_build import actuators_of, hardware_of
 from ._kinds import SignalTable
@@ -284,7 +283,7 @@ def _build(scn: Scenario) -> BuiltScenario:
         ),
         hardware=hardware_of(scn, fleet.ids, fleet.followers, fleet.parent),
         sampled=None if sim.control_rate is None else SampledSettings(
-            control_rate=sim.control_rate, plant_step=sim.plant_step,
+            plant_step=sim.plant_step,
             plant_solver=sim.plant_solver, exact_filters=sim.controller_update == "exact-filter",
         ),
     )  # fmt: skip
@@ -392,7 +391,7 @@ def _sampled_problems(built: BuiltScenario) -> list[tuple[str, str]]:
     """A sampled-data run's events (each instant of each phase, and the outputs) must fit."""
     if built.sampled is None or built.hardware is None:
         return []
-    rate, plant_step = built.sampled.control_rate, built.sampled.plant_step
+    rate, plant_step = float(built.hardware.control_rate), built.sampled.plant_step
     phases = len(set(built.hardware.offsets) | {0.0})
     events = (built.t_final * rate + 1) * phases + built.t_final * built.sample_rate
     if events > MAX_EVENTS:

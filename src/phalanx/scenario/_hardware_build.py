@@ -1,5 +1,5 @@
 """[sensors], [actuators], [network], the control rate and the packet attacks -> the engine's
-Actuators and Hardware (sim/_sampled.py)."""
+Actuators and Hardware (sim/_step.py)."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ import numpy as np
 from ..hardware._actuators import Actuators
 from ..hardware._sensors import Encoders, Sensors
 from ..network._channel import Network, Windows, no_windows
-from ..sim._sampled import Hardware
+from ..sim import Hardware
 from ._hardware import Bernoulli, LinkOptions
 from ._schema import AttackSpec, Scenario
 
@@ -156,5 +156,5 @@ def hardware_of(scn: Scenario, ids, followers, parent: dict[int, int]) -> Hardwa
         sensors=_sensors(scn, follower_ids, robots),
         network=_network(scn, follower_ids, parent),
         key=key,
-        period=jnp.asarray(1.0 / scn.sim.control_rate),
+        control_rate=jnp.asarray(float(scn.sim.control_rate)),
     )

@@ -445,6 +445,12 @@ def _plant_input(plant: PlantTable | None) -> str | None:
     return kind.implementation.input if kind is not None else None
 
 
+def _plant_stepping(plant: PlantTable | None) -> str | None:
+    """ "rates", "step" or "host": how the plant kind's implementation moves (plants/_base.py)."""
+    kind = _registry.plants.get(plant.kind) if plant is not None else None
+    return getattr(kind.implementation, "stepping", "rates") if kind is not None else None
+
+
 def _torque_by_default(value):
     """A [plant] table without `kind` is the paper's torque-level robot; a name is its kind."""
     value = _plant_shorthand(value)
@@ -638,8 +644,10 @@ class Scenario(Strict):
     def _plant_problems(self, parent: dict[int, int]) -> list[tuple[str, str]]:
         """The root leader is a kinematic unicycle driven by its velocity profile; a follower on
         a velocity plant needs a controller that gives a velocity command, and has no velocity
-        of its own to start from."""
+        of its own to start from. A body stepped in discrete time (a physics engine) needs
+        sampled-data control."""
         problems = []
+        stepped: list[tuple[int, str]] = []
         for k, robot in enumerate(self.robots):
             plant = self._plant_or_none(robot.id)
             if plant is None:
@@ -654,6 +662,8 @@ class Scenario(Strict):
                         )
                     )
                 continue
+            if robot.id in parent and _plant_stepping(plant) not in (None, "rates"):
+                stepped.append((robot.id, plant.kind))
             if robot.id not in parent or _plant_input(plant) != "velocity":
                 continue
             try:
@@ -678,6 +688,15 @@ class Scenario(Strict):
                         "controller's command): leave velocity out",
                     )
                 )
+        if stepped and self.sim.control_rate is None:
+            who = ", ".join(f"robot {rid} ({kind!r})" for rid, kind in stepped)
+            problems.append(
+                (
+                    "sim.control_rate",
+                    f"the plant of {who} is stepped in discrete time, which only sampled-data "
+                    "control drives: set sim.control_rate (Hz)",
+                )
+            )
         return problems
 
     def _leader_start_problems(self, index: list[int]) -> list[tuple[str, str]]:

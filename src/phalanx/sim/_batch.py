@@ -37,12 +37,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._closed_loop import ClosedLoop, FleetState
+from ._driver import RunLog, Trajectory
 from ._simulate import (
     ChunkOutput,
     Guards,
-    RunLog,
     SolverSettings,
-    Trajectory,
+    continuous_piece,
     failed_at_start,
     padded_times,
     plan_chunks,
@@ -134,11 +134,11 @@ def simulate_batch(
         )  # fmt: skip
         out = jax.device_get(out)
         for k in map(int, np.nonzero(active)[0]):
-            active[k] = logs[k].add(loops[k], chunk, ts, _lane(out, k), guards)
+            active[k] = logs[k].add(continuous_piece(loops[k], chunk, ts, _lane(out, k), guards))
         ys = out.final
         if on_chunk is not None:
             on_chunk(chunk.t1 / t_final)
-    return [at_start[k] or logs[k].trajectory(ts) for k in range(n)]
+    return [at_start[k] or logs[k].trajectory() for k in range(n)]
 
 
 def _check_batch(loops, y0s, t_final, sample_rate, settings, guards, width: int) -> None:

@@ -22,7 +22,7 @@ from jax import Array
 
 from .._disturbances import Disturbances
 from ..control._base import ControllerSignals, FollowerController, Measurement, Oracle
-from ..formation._geometry import pair_geometry, wrap_angle
+from ..formation._geometry import PairGeometry, pair_geometry, wrap_angle
 from ..formation._reference import FormationReference
 from ..hardware._actuators import Actuators
 from ..network._attacks import NetworkAttacks
@@ -60,6 +60,48 @@ class Record(NamedTuple):
     tau_d: Array  # (F, 2)
     attack: Array  # (F, 3) theta, v, omega
     received: Array  # (F, 3)
+
+
+class Snapshot(NamedTuple):
+    """The fleet at one instant (`ClosedLoop.measure`): the truth and what exact sensors and an
+    undelayed network give each follower."""
+
+    leader_velocity: Array  # (2,) the root leader's prescribed (v, omega)
+    poses: Array  # (N, 3) all robots, robot-index order
+    velocities: Array  # (N, 2)
+    geometry: PairGeometry  # per follower, eq. (1), from the true poses
+    attack: Array  # (F, 3) the false data on each follower's link now (eq. 5)
+    received: Array  # (F, 3) what each follower receives with no delay or loss (eq. 5)
+    measurement: Measurement  # exact; leaves (F, ...)
+
+
+def record_of(loop: ClosedLoop, t: Array, truth: Snapshot, signals: ControllerSignals,
+              tau: Array, received: Array) -> Record:  # fmt: skip
+    """The recorded sample at `t`, the one place every engine builds it: the true poses,
+    geometry and errors of `truth`, the controllers' `signals`, the torque command `tau` and
+    what the controllers used as `received` (NaN torques on a velocity plant: none acts)."""
+    tau_d = loop.disturbances(t)
+    torque_input = loop.torque_input()
+    if not torque_input.all():
+        tau = jnp.where(torque_input[:, None], tau, jnp.nan)
+        tau_d = jnp.where(torque_input[:, None], tau_d, jnp.nan)
+    geom, m = truth.geometry, truth.measurement
+    return Record(
+        pose=truth.poses,
+        velocity=truth.velocities,
+        l=geom.l,
+        phi=geom.phi,
+        psi=geom.psi,
+        l_d=m.l_d,
+        psi_d=m.psi_d,
+        e1=geom.l - m.l_d,
+        e2=wrap_angle(geom.psi - m.psi_d),
+        controller=signals,
+        tau=tau,
+        tau_d=tau_d,
+        attack=truth.attack,
+        received=received,
+    )
 
 
 class ControllerGroup(eqx.Module):
@@ -110,7 +152,7 @@ class ClosedLoop(eqx.Module):
         ]
         return np.unique(np.concatenate(parts))
 
-    def _stacked_rows(self) -> np.ndarray:
+    def leader_rows(self) -> np.ndarray:
         """For each follower, its leader's row in concat([root, followers...])."""
         row = {self.root: 0, **{k: 1 + s for s, k in enumerate(self.followers)}}
         return np.array([row[k] for k in self.leaders])
@@ -122,12 +164,12 @@ class ClosedLoop(eqx.Module):
         return stacked if np.all(order == np.arange(self.n_robots)) else stacked[order]
 
     # ----------------------------------------------------------- per-follower views of groups
-    def _whole(self, slots: tuple[int, ...]) -> bool:
+    def whole(self, slots: tuple[int, ...]) -> bool:
         return slots == tuple(range(len(self.followers)))
 
-    def _scatter(self, parts: list[tuple[tuple[int, ...], Array]], fill=jnp.nan) -> Array:
+    def scatter(self, parts: list[tuple[tuple[int, ...], Array]], fill=jnp.nan) -> Array:
         """(F, ...) from per-group values (slots, (len(slots), ...)); `fill` where no group is."""
-        if len(parts) == 1 and self._whole(parts[0][0]):
+        if len(parts) == 1 and self.whole(parts[0][0]):
             return parts[0][1]
         first = parts[0][1]
         out = jnp.full((len(self.followers), *first.shape[1:]), fill, first.dtype)
@@ -135,23 +177,23 @@ class ClosedLoop(eqx.Module):
             out = out.at[np.array(slots)].set(values)
         return out
 
-    def _pick(self, slots: tuple[int, ...], tree):
+    def pick(self, slots: tuple[int, ...], tree):
         """The rows of `slots` of every (F, ...) leaf of `tree`."""
-        if self._whole(slots):
+        if self.whole(slots):
             return tree
         idx = np.array(slots)
         return jax.tree.map(lambda a: a[idx], tree)
 
     def follower_poses(self, y: FleetState) -> Array:
         """(F, 3) every follower's (x, y, theta), from its plant."""
-        return self._scatter(
+        return self.scatter(
             [
                 (g.slots, jax.vmap(type(g.plant).pose)(g.plant, state))
                 for g, state in zip(self.plants, y.plants, strict=True)
             ]
         )
 
-    def _velocity_commands(self, ctrl: tuple) -> Array | None:
+    def velocity_commands(self, ctrl: tuple) -> Array | None:
         """(F, 2) the velocity commands of the followers on velocity plants (NaN elsewhere);
         None if no follower has a velocity plant."""
         wanted = {s for g in self.plants if type(g.plant).input == "velocity" for s in g.slots}
@@ -162,21 +204,21 @@ class ClosedLoop(eqx.Module):
             if wanted & set(g.slots):
                 cmd = jax.vmap(type(g.controller).velocity_command)(g.controller, state)
                 parts.append((g.slots, cmd))
-        return self._scatter(parts)
+        return self.scatter(parts)
 
     def follower_velocities(self, y: FleetState, initial: Array | None = None) -> Array:
         """(F, 2) every follower's (v, omega): a torque plant's from its state, a velocity
         plant's is its controller's command (`initial` at t = 0, before the controllers have
         a state)."""
-        commands = initial if initial is not None else self._velocity_commands(y.ctrl)
+        commands = initial if initial is not None else self.velocity_commands(y.ctrl)
         parts = []
         for g, state in zip(self.plants, y.plants, strict=True):
             if type(g.plant).input == "velocity":
-                cmd = self._pick(g.slots, commands)
+                cmd = self.pick(g.slots, commands)
                 parts.append((g.slots, jax.vmap(type(g.plant).velocity)(g.plant, state, cmd)))
             else:
                 parts.append((g.slots, jax.vmap(lambda p, s: p.velocity(s, None))(g.plant, state)))
-        return self._scatter(parts)
+        return self.scatter(parts)
 
     def torque_input(self) -> np.ndarray:
         """(F,) bool: the follower's plant takes wheel torques."""
@@ -189,21 +231,23 @@ class ClosedLoop(eqx.Module):
         """(F,) each follower's true physical parameters for the simulator's oracle: its torque
         plant's (NaN for a body without them)."""
         groups = [(g.slots, g.plant.params) for g in self.plants if hasattr(g.plant, "params")]
-        if len(groups) == 1 and self._whole(groups[0][0]):
+        if len(groups) == 1 and self.whole(groups[0][0]):
             return groups[0][1]
         names = RobotParams.__annotations__
         if not groups:
             return RobotParams(**{k: jnp.full(len(self.followers), jnp.nan) for k in names})
         return RobotParams(
-            **{k: self._scatter([(s, getattr(p, k)) for s, p in groups]) for k in names}
+            **{k: self.scatter([(s, getattr(p, k)) for s, p in groups]) for k in names}
         )
 
     # ----------------------------------------------------------------- one evaluation
-    def _measure(self, t: Array, y: FleetState, initial_velocity: Array | None = None):
+    def measure(self, t: Array, y: FleetState, initial_velocity: Array | None = None) -> Snapshot:
+        """The fleet at `t` as the truth and as each follower's exact sensors and the network
+        (eq. 5, no delay) give it."""
         leader_vel = self.leader_motion(t)
         pose = self.follower_poses(y)
         velocity = self.follower_velocities(y, initial_velocity)
-        rows = self._stacked_rows()
+        rows = self.leader_rows()
         lead_pose = jnp.concatenate([y.leader_pose[None], pose])[rows]
         lead_vel = jnp.concatenate([leader_vel[None], velocity])[rows]
         poses = self._all(y.leader_pose, pose)
@@ -230,45 +274,49 @@ class ClosedLoop(eqx.Module):
             t=jnp.full((n_f,), t),
             oracle=oracle,
         )
-        return leader_vel, poses, velocities, geom, attack, received, m
+        return Snapshot(leader_vel, poses, velocities, geom, attack, received, m)
 
     def initial_controller_state(self, y: FleetState, initial_velocity: Array) -> tuple:
         """Controller states at t = 0 from the robots' initial poses and velocities."""
-        *_, received, m = self._measure(jnp.asarray(0.0), y, initial_velocity)
+        snap = self.measure(jnp.asarray(0.0), y, initial_velocity)
+        m, received = snap.measurement, snap.received
         states = []
         for g in self.controllers:
-            pick = self._pick(g.slots, (m, received))
+            pick = self.pick(g.slots, (m, received))
             states.append(jax.vmap(type(g.controller).initial_state)(g.controller, *pick))
         return tuple(states)
 
-    def _control(self, y: FleetState, m: Measurement, received: Array):
+    def control(self, y: FleetState, m: Measurement, received: Array):
         """Every group's torques, state derivatives and signals, scattered to follower slots."""
         taus, dots, signals = [], [], []
         for g, state in zip(self.controllers, y.ctrl, strict=True):
             call = jax.vmap(type(g.controller).__call__)
-            tau_g, dot_g, sig_g = call(g.controller, state, *self._pick(g.slots, (m, received)))
+            tau_g, dot_g, sig_g = call(g.controller, state, *self.pick(g.slots, (m, received)))
             taus.append((g.slots, tau_g))
             dots.append(dot_g)
             signals.append((g.slots, sig_g))
-        tau = self._scatter(taus)
-        if len(signals) == 1 and self._whole(signals[0][0]):
+        tau = self.scatter(taus)
+        if len(signals) == 1 and self.whole(signals[0][0]):
             sig = signals[0][1]
         else:
             sig = jax.tree.map(
-                lambda *parts: self._scatter(
-                    list(zip([s for s, _ in signals], parts, strict=True))
-                ),
+                lambda *parts: self.scatter(list(zip([s for s, _ in signals], parts, strict=True))),
                 *[p for _, p in signals],
             )
         return tau, tuple(dots), sig
 
-    def _plant_rates(self, y: FleetState, tau: Array, tau_d: Array) -> tuple:
-        """Each plant group's state derivative under its command: torques or velocities."""
-        commands = self._velocity_commands(y.ctrl)
+    def plant_rates(self, y: FleetState, tau: Array, tau_d: Array) -> tuple:
+        """Each plant group's state derivative under its command: torques or velocities. A
+        stepped body (`Plant.stepping` "step" or "host") has none: zero here, its `step` moves
+        it between sampling instants (sim/_step.py)."""
+        commands = self.velocity_commands(y.ctrl)
         rates = []
         for g, state in zip(self.plants, y.plants, strict=True):
-            cmd = self._pick(g.slots, commands if type(g.plant).input == "velocity" else tau)
-            dist = self._pick(g.slots, tau_d)
+            if type(g.plant).stepping != "rates":
+                rates.append(jax.tree.map(jnp.zeros_like, state))
+                continue
+            cmd = self.pick(g.slots, commands if type(g.plant).input == "velocity" else tau)
+            dist = self.pick(g.slots, tau_d)
             rates.append(jax.vmap(type(g.plant).rates)(g.plant, state, cmd, dist))
         return tuple(rates)
 
@@ -280,36 +328,15 @@ class ClosedLoop(eqx.Module):
         return None if self.actuators is None else self.actuators.motor_rates(tau, motors)
 
     def evaluate(self, t: Array, y: FleetState) -> _Evaluation:
-        leader_vel, poses, velocities, geom, attack, received, m = self._measure(t, y)
-        tau, ctrl_dot, sig = self._control(y, m, received)
-        tau_d = self.disturbances(t)
+        snap = self.measure(t, y)
+        tau, ctrl_dot, sig = self.control(y, snap.measurement, snap.received)
         derivative = FleetState(
-            leader_pose=unicycle_rates(y.leader_pose, leader_vel),  # eq. (2), prescribed
-            plants=self._plant_rates(y, self.applied_torque(tau, y.motors), tau_d),
+            leader_pose=unicycle_rates(y.leader_pose, snap.leader_velocity),  # eq. (2), prescribed
+            plants=self.plant_rates(y, self.applied_torque(tau, y.motors), self.disturbances(t)),
             ctrl=ctrl_dot,
             motors=self.motor_rates(tau, y.motors),
         )
-        torque_input = self.torque_input()
-        if not torque_input.all():  # no torque acts on a velocity plant: record none
-            tau = jnp.where(torque_input[:, None], tau, jnp.nan)
-            tau_d = jnp.where(torque_input[:, None], tau_d, jnp.nan)
-        record = Record(
-            pose=poses,
-            velocity=velocities,
-            l=geom.l,
-            phi=geom.phi,
-            psi=geom.psi,
-            l_d=m.l_d,
-            psi_d=m.psi_d,
-            e1=geom.l - m.l_d,
-            e2=wrap_angle(geom.psi - m.psi_d),
-            controller=sig,
-            tau=tau,
-            tau_d=tau_d,
-            attack=attack,
-            received=received,
-        )
-        return _Evaluation(derivative, record)
+        return _Evaluation(derivative, record_of(self, t, snap, sig, tau, snap.received))
 
     def vector_field(self, t: Array, y: FleetState, args=None) -> FleetState:
         return self.evaluate(t, y).derivative
@@ -322,7 +349,7 @@ def initial_fleet_state(loop: ClosedLoop, leader_pose: Array, poses: Array, velo
     """FleetState at t = 0: each plant's state from the initial poses and velocities, then each
     controller's own initialisation (alpha_f(0) = alpha(0))."""
     plants = tuple(
-        jax.vmap(type(g.plant).initial_state)(g.plant, *loop._pick(g.slots, (poses, velocities)))
+        jax.vmap(type(g.plant).initial_state)(g.plant, *loop.pick(g.slots, (poses, velocities)))
         for g in loop.plants
     )
     y = FleetState(leader_pose=leader_pose, plants=plants, ctrl=())

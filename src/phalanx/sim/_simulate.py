@@ -10,11 +10,9 @@ computed up to then are kept and `Trajectory.failure` says which robot, quantity
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
-import signal
-import threading
-from collections.abc import Callable, Iterator
+import functools
+from collections.abc import Callable
 from typing import Any, NamedTuple
 
 import diffrax
@@ -25,9 +23,9 @@ import numpy as np
 from jax import Array
 from jax.flatten_util import ravel_pytree
 
-from .._errors import RunInterrupted
 from ..formation._geometry import pair_geometry
 from ._closed_loop import ClosedLoop, ControllerGroup, FleetState, PlantGroup, Record
+from ._driver import Failure, Piece, Trajectory, drive
 from ._program_cache import call_cached
 from ._solvers import ADAPTIVE_SOLVERS, FIXED_SOLVERS
 
@@ -63,37 +61,10 @@ class Guards(eqx.Module):
     max_position: np.ndarray | float = eqx.field(default=1.0e5, converter=_f64)  # [m]
 
 
-@dataclasses.dataclass(frozen=True)
-class Failure:
-    """Why and where a run stopped early."""
-
-    time: float
-    robot: int | None  # robot index (None: not attributable to one robot)
-    quantity: str
-    reason: str
-
-    def message(self, robot_ids: tuple[int, ...] | None = None) -> str:
-        who = ""
-        if self.robot is not None:
-            rid = robot_ids[self.robot] if robot_ids else self.robot
-            who = f"robot {rid}: "
-        return f"{who}{self.quantity} — {self.reason} at t = {self.time:.4f} s"
-
-
-class Trajectory(NamedTuple):
-    """Samples of a run. Times after a failure are dropped (only computed samples are kept)."""
-
-    ts: np.ndarray  # (T,)
-    record: Record  # leaves (T, ...)
-    failure: Failure | None
-    num_steps: int
-    num_rejected: int
-
-
 def _guard_violations(loop: ClosedLoop, y: FleetState, guards: Guards):
     """Boolean arrays per guard (True = violated)."""
     pose, velocity = loop.follower_poses(y), loop.follower_velocities(y)
-    lead_poses = jnp.concatenate([y.leader_pose[None], pose])[loop._stacked_rows()]
+    lead_poses = jnp.concatenate([y.leader_pose[None], pose])[loop.leader_rows()]
     geom = pair_geometry(lead_poses, pose, loop.sensor_offset)
     return violations_of(geom.l, pose, velocity, y, guards)
 
@@ -284,45 +255,23 @@ def failed_at_start(loop: ClosedLoop, y0: FleetState, guards: Guards) -> Traject
     probe = ChunkOutput(
         record0, y0, np.asarray(0.0), np.asarray(True), np.asarray(False), np.asarray(True), 0, 0
     )
-    return Trajectory(np.zeros(1), record0, _diagnose(loop, probe, 0.0, guards), 0, 0)
+    return Trajectory(np.zeros(1), record0, diagnose(loop, probe, 0.0, guards), 0, 0)
 
 
-class RunLog:
-    """One run's samples, step counts and failure, collected chunk by chunk (the bookkeeping
-    `integrate` and `sim/_batch.py` share)."""
-
-    def __init__(self) -> None:
-        self.pieces: list[Record] = []
-        self.kept: list[np.ndarray] = []
-        self.steps = 0
-        self.rejected = 0
-        self.failure: Failure | None = None
-
-    def add(self, loop, chunk: Chunk, ts: np.ndarray, out: ChunkOutput, guards: Guards) -> bool:
-        """Keep a solved chunk's samples up to where it ended; False if the run stopped."""
-        self.steps += int(out.num_accepted)
-        self.rejected += int(out.num_rejected)
-        t_end = float(out.t_end)
-        ok = bool(out.successful) and not bool(out.stopped_by_guard)
-        n_ok = len(chunk.samples) if ok else int(np.sum(ts[chunk.samples] <= t_end))
-        self.pieces.append(jax.tree.map(lambda a: np.asarray(a)[:n_ok], out.record))
-        self.kept.append(chunk.samples[:n_ok])
-        if not ok:
-            self.failure = _diagnose(loop, out, t_end, guards)
-        return ok
-
-    def interrupted(self, time: float) -> None:
-        self.failure = Failure(time, None, "run", "interrupted by the user")
-
-    def trajectory(self, ts: np.ndarray) -> Trajectory:
-        record = jax.tree.map(lambda *a: np.concatenate(a), *self.pieces)
-        return Trajectory(
-            ts=ts[np.concatenate(self.kept)],
-            record=record,
-            failure=self.failure,
-            num_steps=self.steps,
-            num_rejected=self.rejected,
-        )
+def continuous_piece(loop, chunk: Chunk, ts: np.ndarray, out: ChunkOutput, guards: Guards) -> Piece:
+    """A solved chunk as the driver's Piece: its samples up to where it ended, its step
+    counts, and the failure if the solve stopped early (`integrate` and sim/_batch.py)."""
+    t_end = float(out.t_end)
+    ok = bool(out.successful) and not bool(out.stopped_by_guard)
+    n_ok = len(chunk.samples) if ok else int(np.sum(ts[chunk.samples] <= t_end))
+    return Piece(
+        record=jax.tree.map(lambda a: np.asarray(a)[:n_ok], out.record),
+        ts=ts[chunk.samples[:n_ok]],
+        steps=int(out.num_accepted),
+        rejected=int(out.num_rejected),
+        reached=chunk.t1,
+        failure=None if ok else diagnose(loop, out, t_end, guards),
+    )
 
 
 def integrate(
@@ -338,66 +287,33 @@ def integrate(
 
     The integration is split into chunks (see `plan_chunks`), each one call of the same compiled
     program (`solve_chunk`, through the program cache of sim/_program_cache.py where it is on:
-    a later process then does not trace it again); `on_progress(fraction)` is called after
-    each. A guard violation or a solver failure ends the run early and the samples computed so
-    far are returned; Ctrl-C raises RunInterrupted (a KeyboardInterrupt) with them, whenever it
-    comes (while the program is traced or compiled too).
+    a later process then does not trace it again), driven by the chunk driver of
+    sim/_driver.py: `on_progress(fraction)` after each, a guard violation or a solver failure
+    ends the run early with the samples computed so far, and Ctrl-C raises RunInterrupted
+    (a KeyboardInterrupt) with them, whenever it comes (while the program is traced or
+    compiled too).
     """
     guards = Guards() if guards is None else guards
     ts = sample_times(t_final, sample_rate)
     chunks = plan_chunks(ts, loop.discontinuities(), settings.segment)
     width = max(len(c.samples) for c in chunks)
-    log, y, reached = RunLog(), y0, 0.0
-    with _interrupts_noted() as interrupted:
-        try:
-            at_start = failed_at_start(loop, y0, guards)
-            if at_start is not None:
-                return at_start
-            for chunk in chunks:
-                out = call_cached(
-                    "solve_chunk", solve_chunk, loop, y, jnp.asarray(chunk.t0),
-                    jnp.asarray(chunk.t1), jnp.asarray(padded_times(ts, chunk, width)), settings,
-                    guards,
-                )  # fmt: skip
-                out = jax.device_get(out)
-                if not log.add(loop, chunk, ts, out, guards):
-                    break
-                y, reached = out.final, chunk.t1
-                if on_progress is not None:
-                    on_progress(chunk.t1 / t_final)
-                if interrupted():
-                    raise KeyboardInterrupt
-        except KeyboardInterrupt:
-            log.interrupted(reached)
-            partial = log.trajectory(ts) if log.pieces else None
-            raise RunInterrupted(reached, partial) from None
-    return log.trajectory(ts)
+    state = {"y": y0}
 
+    def solve(chunk: Chunk) -> Piece:
+        out = call_cached(
+            "solve_chunk", solve_chunk, loop, state["y"], jnp.asarray(chunk.t0),
+            jnp.asarray(chunk.t1), jnp.asarray(padded_times(ts, chunk, width)), settings, guards,
+        )  # fmt: skip
+        out = jax.device_get(out)
+        state["y"] = out.final
+        return continuous_piece(loop, chunk, ts, out, guards)
 
-@contextlib.contextmanager
-def _interrupts_noted() -> Iterator[Callable[[], bool]]:
-    """Yields whether Ctrl-C was pressed since entering. Python raises KeyboardInterrupt
-    wherever it happens to be, and inside a callback whose exceptions are ignored (JAX's
-    garbage-collection callback, a weakref finalizer) it is lost: here it is also noted, so
-    the run stops at the next chunk boundary. In the main thread, chained on the SIGINT
-    handler in force (Python's own, or the command line's, which raise), never on one that
-    ignores the signal."""
-    previous = signal.getsignal(signal.SIGINT)
-    if threading.current_thread() is not threading.main_thread() or not callable(previous):
-        yield lambda: False
-        return
-    seen: list[int] = []
-
-    def note(signum, frame):
-        seen.append(signum)
-        previous(signum, frame)
-        raise KeyboardInterrupt  # a handler that returned: Ctrl-C still stops the run
-
-    signal.signal(signal.SIGINT, note)
-    try:
-        yield lambda: bool(seen)
-    finally:
-        signal.signal(signal.SIGINT, previous)
+    return drive(
+        (functools.partial(solve, c) for c in chunks),
+        t_final,
+        at_start=lambda: failed_at_start(loop, y0, guards),
+        on_progress=on_progress,
+    )
 
 
 _GUARD_TEXT = {
@@ -408,7 +324,7 @@ _GUARD_TEXT = {
 }
 
 
-def _diagnose(loop: ClosedLoop, out: ChunkOutput, t_end: float, guards: Guards) -> Failure:
+def diagnose(loop: ClosedLoop, out: ChunkOutput, t_end: float, guards: Guards) -> Failure:
     """Turn a chunk that ended early into a Failure naming robot, quantity and time."""
     y_last = out.final
     violations = _guard_violations_now(loop, y_last, guards)

@@ -1,0 +1,366 @@
+"""The step: one event of sampled-data control, cut where a real robot cuts it.
+
+    sense(loop, hw, guards, carry, event)      -> carry, Sensed       what the sensors and the
+                                                                       network give each follower
+    control(loop, hw, stepping, carry, event, sensed, action)
+                                                -> carry, Record       the followers due compute and
+                                                                       hold their commands
+    advance(loop, hw, stepping, n_sub, carry, dt) -> carry             the bodies move dt under the
+                                                                       held commands
+
+`control_step` is the per-robot core of `control` (one follower's controller: its measurement
+and received message in, its command, next state and signals out); `control` vmaps it over each
+group of followers that share a controller kind. Every driver of sampled-data control runs these
+three functions: the compiled `lax.scan` of sim/_sampled.py (every body in JAX), phalanx.env (an
+agent's torque in place of one follower's), and the host loop of sim/_host_loop.py (bodies
+stepped outside JAX: a physics engine). A detector belongs in `control` (it sees what the
+follower sees); a safety filter between `control` and `advance`. docs/plugins.md has a worked
+example of a stepped plant.
+
+Conventions: `carry` is a StepState; an `event` is the tuple (t, dt, due (F,), broadcast,
+period, number) of one row of the event table (sim/_sampled.event_table); F is the number of
+followers, in `ClosedLoop.followers` order.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import Array
+
+from ..control._base import ControllerSignals, FollowerController, Measurement
+from ..hardware._sensors import Sensors
+from ..network._channel import LinkState, Network
+from ..robots._kinematics import unicycle_rates
+from ._closed_loop import ClosedLoop, FleetState, Record, Snapshot, record_of
+from ._driver import Failure
+from ._simulate import ChunkOutput, Guards, diagnose, violations_of
+from ._solvers import FIXED_SOLVERS
+
+
+@dataclasses.dataclass(frozen=True)
+class SampledSettings:
+    """How a sampled loop steps (static: a change recompiles). The control rate itself is
+    `Hardware.control_rate`, an input of the compiled program."""
+
+    plant_step: float = 0.01  # [s] the longest plant step between events
+    plant_solver: str = "rk4"  # one of sim/_solvers.FIXED_SOLVERS
+    exact_filters: bool = True  # linear controller filters exact; False: all forward Euler
+    chunk_events: int = 1024  # events per compiled call (progress, partial results): a fixed
+    # number, so runs at other rates share the compiled program
+
+    @property
+    def stepping(self) -> Stepping:
+        """What the compiled program depends on."""
+        return Stepping(self.plant_solver, self.exact_filters)
+
+
+@dataclasses.dataclass(frozen=True)
+class Stepping:
+    """The static part of SampledSettings: the plant solver and the controllers' update rule."""
+
+    plant_solver: str
+    exact_filters: bool
+
+
+class Hardware(eqx.Module):
+    """The parts of a built robot that only a sampled loop has (docs/hardware.md)."""
+
+    offsets: tuple[float, ...] = eqx.field(static=True)  # (F,) [s] each follower's phase
+    sensors: Sensors | None  # None: exact measurements
+    network: Network | None  # None: each packet arrives at once, none is lost
+    key: Array  # PRNG key of the run's noise, loss and jitter (from sim.seed)
+    control_rate: Array  # [Hz] the one place the rate lives (an input, not a constant: runs
+    # at other rates share the compiled program)
+
+    @property
+    def period(self) -> Array:
+        """[s] the control period 1 / control_rate. Behind an optimisation barrier: XLA would
+        otherwise fold `x / (1 / rate)` into `x * rate`, which rounds differently from
+        dividing by the period (and the results would depend on how a formula is written)."""
+        return jax.lax.optimization_barrier(1.0 / self.control_rate)
+
+
+class StepState(NamedTuple):
+    """What a sampled loop carries from one event to the next."""
+
+    y: FleetState  # plants, controller states (as of their last sample), motors
+    tau: Array  # (F, 2) the held commands (wheel torques)
+    signals: ControllerSignals  # leaves (F, ...): of each follower's last sample
+    received: Array  # (F, 3) what each controller used at its last sample
+    angles: Array | None  # (F, 2) wheel angles (encoders)
+    counts: Array | None  # (F, 2) the encoders' readings at each follower's last sample
+    net: LinkState | None
+    failed: Array  # bool: a guard was violated at some event
+    failed_at: Array  # the event time of the first violation
+    y_failed: FleetState  # the state there
+
+
+class Sensed(NamedTuple):
+    """What an event's instant gives the followers before they act (F rows each)."""
+
+    measurement: Measurement  # as the sensors return it (noise, quantisation, encoders)
+    received: Array  # (F, 3) what the network delivered
+    truth: Snapshot  # the fleet's true state there, for the record
+
+
+class ControlOutput(NamedTuple):
+    """One follower's controller at one sample (`control_step`)."""
+
+    command: Array  # (2,) wheel torques (right, left) [N m], held until the next sample
+    state: object  # the controller's state one period later
+    signals: ControllerSignals  # what the result records of it
+
+
+class Bodies(NamedTuple):
+    """The state that moves between events."""
+
+    leader_pose: Array
+    plants: tuple
+    motors: Array | None
+    angles: Array | None
+
+
+def _tree_where(cond: Array, new, old):
+    return jax.tree.map(lambda a, b: jnp.where(cond, a, b), new, old)
+
+
+def rows_where(mask: Array, new, old):
+    """Per follower row (leading axis F): `new` where mask, else `old`."""
+
+    def pick(a, b):
+        return jnp.where(mask.reshape(-1, *([1] * (a.ndim - 1))), a, b)
+
+    return jax.tree.map(pick, new, old)
+
+
+# ------------------------------------------------------------------------------------ sense
+def sense(loop: ClosedLoop, hw: Hardware, guards: Guards, carry: StepState, ev):
+    """The first half of an event: the guards, the packets sent and delivered, the encoders
+    read, the sensors' measurement. Returns (carry, Sensed)."""
+    t, _, control, broadcast, period, number = ev
+    y = carry.y
+    snap = loop.measure(t, y)
+    m, received = snap.measurement, snap.received
+    rows = np.array(loop.followers)  # the guards from the measurement's own truth
+    bad = violations_of(snap.geometry.l, snap.poses[rows], snap.velocities[rows], y, guards)
+    violated = jnp.any(jnp.stack([jnp.any(v) for v in bad.values()]))
+    first = violated & ~carry.failed
+    key = jax.random.fold_in(hw.key, number)
+    net = carry.net
+    if hw.network is not None:
+        assert net is not None and m.oracle is not None  # a network carries a link state
+        due = broadcast & (period % hw.network.every == 0)
+        net = hw.network.send(net, t, due, m.oracle.transmitted, snap.attack,
+                              jax.random.fold_in(key, 1))  # fmt: skip
+        net = hw.network.receive(net, t)
+        received = net.held
+    counts, encoder_velocity = carry.counts, None
+    if carry.angles is not None:
+        assert hw.sensors is not None and hw.sensors.encoders is not None  # angles: encoders
+        assert carry.counts is not None  # encoders read at every sample
+        now = hw.sensors.encoders.count(carry.angles)
+        encoder_velocity = hw.sensors.encoders.body_velocity(now, carry.counts, hw.period)
+        counts = rows_where(control, now, carry.counts)
+    if hw.sensors is not None:
+        m = hw.sensors.measure(m, jax.random.fold_in(key, 0), encoder_velocity)
+    carry = carry._replace(
+        counts=counts,
+        net=net,
+        failed=carry.failed | violated,
+        failed_at=jnp.where(first, t, carry.failed_at),
+        y_failed=_tree_where(first, y, carry.y_failed),
+    )
+    return carry, Sensed(m, received, snap)
+
+
+# ---------------------------------------------------------------------------------- control
+def control_step(controller: FollowerController, state, m: Measurement, received: Array,
+                 period: Array, exact_filters: bool) -> ControlOutput:  # fmt: skip
+    """One follower's controller at one sample: its command from the measurement `m` and the
+    leader's data as `received`, and its state one control period later with them held
+    (`FollowerController.sampled_update`). Shapes are one follower's; vmap it for a group."""
+    command, state_dot, signals = controller(state, m, received)
+    new = type(controller).sampled_update(controller, state, state_dot, period, exact_filters)
+    return ControlOutput(command, new, signals)
+
+
+def control_all(
+    loop: ClosedLoop, hw: Hardware, stepping: Stepping, ctrl: tuple, m: Measurement, received: Array
+) -> tuple[Array, tuple, ControllerSignals]:
+    """`control_step` of every follower, vmapped per controller group: (commands (F, 2), the
+    groups' next states, signals with leaves (F, ...))."""
+    commands, states, signals = [], [], []
+    for g, state in zip(loop.controllers, ctrl, strict=True):
+        step = jax.vmap(control_step, in_axes=(0, 0, 0, 0, None, None))
+        m_g, received_g = loop.pick(g.slots, (m, received))
+        out = step(g.controller, state, m_g, received_g, hw.period, stepping.exact_filters)
+        commands.append((g.slots, out.command))
+        states.append(out.state)
+        signals.append((g.slots, out.signals))
+    tau = loop.scatter(commands)
+    if len(signals) == 1 and loop.whole(signals[0][0]):
+        sig = signals[0][1]
+    else:
+        sig = jax.tree.map(
+            lambda *parts: loop.scatter(list(zip([s for s, _ in signals], parts, strict=True))),
+            *[p for _, p in signals],
+        )
+    return tau, tuple(states), sig
+
+
+def control(loop: ClosedLoop, hw: Hardware, stepping: Stepping, carry: StepState, ev,
+            sensed: Sensed, action=None) -> tuple[StepState, Record]:  # fmt: skip
+    """The second part of an event: the followers due compute their commands and hold them,
+    their controllers' states advance one period, and the event is recorded. `action` =
+    (mask (F,), torques (F, 2)) replaces the masked followers' torques (phalanx.env)."""
+    t, _, due, *_ = ev
+    y = carry.y
+    tau_new, ctrl_new, sig_new = control_all(loop, hw, stepping, y.ctrl, sensed.measurement,
+                                             sensed.received)  # fmt: skip
+    if action is not None:
+        tau_new = rows_where(action[0], action[1], tau_new)
+    ctrl = tuple(
+        rows_where(due[np.array(g.slots)], new, old)
+        for g, new, old in zip(loop.controllers, ctrl_new, y.ctrl, strict=True)
+    )
+    tau = rows_where(due, tau_new, carry.tau)
+    signals = rows_where(due, sig_new, carry.signals)
+    used = rows_where(due, sensed.received, carry.received)
+    record = record_of(loop, t, sensed.truth, signals, tau, used)
+    y = FleetState(y.leader_pose, y.plants, ctrl, y.motors)
+    carry = carry._replace(y=y, tau=tau, signals=signals, received=used)
+    return carry, record
+
+
+# ---------------------------------------------------------------------------------- advance
+def _bodies_rates(t: Array, z: Bodies, args) -> Bodies:
+    """The bodies under the held commands: eq. (2) for the leader, the plants' rates under the
+    applied torques and tau_d(t) (zero for a stepped plant), the motor lags, the wheel speeds."""
+    loop, hw, ctrl, tau = args
+    y = FleetState(z.leader_pose, z.plants, ctrl, z.motors)
+    leader = unicycle_rates(z.leader_pose, loop.leader_motion(t))
+    plants = loop.plant_rates(y, loop.applied_torque(tau, z.motors), loop.disturbances(t))
+    angles = None
+    if z.angles is not None:
+        assert hw.sensors is not None and hw.sensors.encoders is not None  # angles: encoders
+        angles = hw.sensors.encoders.wheel_speeds(loop.follower_velocities(y))
+    return Bodies(leader, plants, loop.motor_rates(tau, z.motors), angles)
+
+
+def _integrate_bodies(loop, hw, ctrl, tau, z: Bodies, t0, dt, stepping: Stepping, n: int):
+    """`n` fixed steps of the plant solver over [t0, t0 + dt] (dt = 0: unchanged)."""
+    solver = FIXED_SOLVERS[stepping.plant_solver]()
+    term = diffrax.ODETerm(_bodies_rates)  # type: ignore[arg-type]
+    args = (loop, hw, ctrl, tau)
+    h = dt / n
+
+    def one(k, z):
+        t_a = t0 + k * h
+        t_b = t_a + h
+        state = solver.init(term, t_a, t_b, z, args)
+        z_next, *_ = solver.step(term, t_a, t_b, z, args, state, made_jump=False)
+        return z_next
+
+    return jax.lax.fori_loop(0, n, one, z) if n > 1 else one(0, z)
+
+
+def _step_plants(loop: ClosedLoop, y: FleetState, tau: Array, t0: Array, dt: Array) -> tuple:
+    """The plant groups whose `stepping` is "step" moved dt by their own step (the command and
+    the disturbance held at t0); every other group as it is."""
+    out = []
+    for g, state in zip(loop.plants, y.plants, strict=True):
+        if type(g.plant).stepping != "step":
+            out.append(state)
+            continue
+        velocity = type(g.plant).input == "velocity"
+        commands = (
+            loop.velocity_commands(y.ctrl) if velocity else loop.applied_torque(tau, y.motors)
+        )
+        cmd = loop.pick(g.slots, commands)
+        dist = loop.pick(g.slots, loop.disturbances(t0))
+        step = jax.vmap(type(g.plant).step, in_axes=(0, 0, 0, 0, None))
+        out.append(step(g.plant, state, cmd, dist, dt))
+    return tuple(out)
+
+
+def advance(loop: ClosedLoop, hw: Hardware, stepping: Stepping, n_sub: int, carry: StepState,
+            ev) -> StepState:  # fmt: skip
+    """The last part of an event: the bodies move to the next event, dt later, under the held
+    commands: `n_sub` steps of the plant solver for the ODE bodies, a stepped plant by its own
+    step, and a body stepped on the host not at all (its driver moves it). A run that has
+    failed stays where it failed."""
+    t, dt, *_ = ev
+    y = carry.y
+    dt = jnp.where(carry.failed, 0.0, dt)
+    z = Bodies(y.leader_pose, y.plants, y.motors, carry.angles)
+    z = _integrate_bodies(loop, hw, y.ctrl, carry.tau, z, t, dt, stepping, n_sub)
+    plants = z.plants
+    if any(type(g.plant).stepping == "step" for g in loop.plants):
+        # a discrete step from the state at t, as a real robot's would be
+        plants = _merge_steps(loop, _step_plants(loop, y, carry.tau, t, dt), plants)
+    return carry._replace(y=FleetState(z.leader_pose, plants, y.ctrl, z.motors), angles=z.angles)
+
+
+def _merge_steps(loop: ClosedLoop, stepped: tuple, integrated: tuple) -> tuple:
+    """The stepped groups' states from `stepped`, the others' from `integrated`."""
+    return tuple(
+        s if type(g.plant).stepping == "step" else i
+        for g, s, i in zip(loop.plants, stepped, integrated, strict=True)
+    )
+
+
+def event(loop: ClosedLoop, hw: Hardware, guards: Guards, stepping: Stepping, n_sub: int,
+          carry: StepState, ev, action=None) -> tuple[StepState, Record]:  # fmt: skip
+    """One whole event: `sense`, `control`, `advance`; (the carry at the next event, the
+    record of this one)."""
+    carry, sensed = sense(loop, hw, guards, carry, ev)
+    carry, record = control(loop, hw, stepping, carry, ev, sensed, action)
+    return advance(loop, hw, stepping, n_sub, carry, ev), record
+
+
+# --------------------------------------------------------------------------- start and end
+def initial_state(loop: ClosedLoop, hw: Hardware, y0: FleetState) -> StepState:
+    """The carry at t = 0: the initial state, no torque yet, every receiver holding the
+    leader's initial packet, the encoders read as if each wheel had turned at its initial speed
+    for one period."""
+    snap = loop.measure(jnp.asarray(0.0), y0)
+    m = snap.measurement
+    n_f = len(loop.followers)
+    signals = jax.tree.map(
+        lambda a: jnp.full((n_f, *a.shape), jnp.nan),
+        ControllerSignals.of(jnp.zeros(()), jnp.zeros(())),
+    )
+    angles = counts = None
+    if hw.sensors is not None and hw.sensors.encoders is not None:
+        enc = hw.sensors.encoders
+        angles = jnp.zeros((n_f, 2))
+        counts = enc.count(-enc.wheel_speeds(m.velocity) * hw.period)
+    assert m.oracle is not None  # the loop's own measurement carries the truth
+    net = None if hw.network is None else hw.network.initial_state(m.oracle.transmitted)
+    return StepState(
+        y=y0,
+        tau=jnp.zeros((n_f, 2)),
+        signals=signals,
+        received=snap.received,
+        angles=angles,
+        counts=counts,
+        net=net,
+        failed=jnp.asarray(False),
+        failed_at=jnp.asarray(jnp.inf),
+        y_failed=y0,
+    )
+
+
+def failure_of(loop: ClosedLoop, carry: StepState, guards: Guards) -> Failure:
+    """Who failed, what and when, in a carry whose guards were violated."""
+    t = float(carry.failed_at)
+    probe = ChunkOutput(None, carry.y_failed, np.asarray(t), np.asarray(False),
+                        np.asarray(False), np.asarray(True), 0, 0)  # fmt: skip
+    return diagnose(loop, probe, t, guards)
