@@ -10,6 +10,7 @@ nav:
   - Using phalanx from Python: python.md
   - Reinforcement learning (Gymnasium): env.md
   - Controllers, plants and signals of your own: plugins.md
+  - Architecture: architecture.md
   - Scenario files: scenario-format.md
   - Results and metrics: results.md
   - Sweeps: sweeps.md

@@ -15,7 +15,7 @@ from typing import Any
 Progress = bool | Callable[[float], None]
 
 
-def _console():
+def stderr_console():
     from rich.console import Console
 
     return Console(stderr=True, soft_wrap=True)
@@ -37,7 +37,7 @@ def run_bar(name: str, t_final: float, progress: Progress) -> Iterator[Callable[
     bar = RichProgress(
         TextColumn("[bold]{task.description}"), BarColumn(),
         TextColumn("{task.percentage:>5.1f}% of {task.fields[t_final]:g} s"),
-        TimeElapsedColumn(), console=_console(),
+        TimeElapsedColumn(), console=stderr_console(),
     )  # fmt: skip
     with bar:
         task = bar.add_task(f"{name} (compiling on first use)", total=1.0, t_final=t_final)
@@ -61,7 +61,7 @@ def group_bars(
 
     bar = RichProgress(
         TextColumn("[bold]{task.description}"), BarColumn(),
-        TextColumn("{task.percentage:>5.1f}%"), TimeElapsedColumn(), console=_console(),
+        TextColumn("{task.percentage:>5.1f}%"), TimeElapsedColumn(), console=stderr_console(),
     )  # fmt: skip
     with bar:
         tasks = {n: bar.add_task(f"{n} (waiting)", total=1.0, start=False) for n in names}
@@ -98,7 +98,7 @@ def sweep_bar(
         TextColumn("{task.completed}/{task.total} runs"),
         TextColumn("failed {task.fields[failed]}"),
         TextColumn("{task.fields[rate]} runs/s"),
-        TimeElapsedColumn(), TimeRemainingColumn(), console=_console(),
+        TimeElapsedColumn(), TimeRemainingColumn(), console=stderr_console(),
     )  # fmt: skip
     state: dict[str, Any] = {"task": None, "failed": 0, "t0": 0.0, "new": 0}
 

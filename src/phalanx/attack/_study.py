@@ -89,7 +89,7 @@ def study(
     synthesis, whose first restart starts from the best sinusoid fitted to the spline basis
     (`warm_start`), so that the search begins where the grid ended. With `out`, each
     controller's checkpoint is OUT/KIND/checkpoint.nc."""
-    from .._progress import _console
+    from .._progress import stderr_console
 
     results = []
     for kind in controllers:
@@ -100,7 +100,7 @@ def study(
             checkpoint = out / kind / "checkpoint.nc"
         resume_this = resume and checkpoint is not None and checkpoint.exists()
         if progress:
-            _console().print(f"[bold]{kind}[/]: {problem.objective.describe()}")
+            stderr_console().print(f"[bold]{kind}[/]: {problem.objective.describe()}")
         with _count_bar(f"{kind}: sinusoid grid", sine_frequencies * sine_phases,
                         progress) as step:  # fmt: skip
             sinusoid = best_sinusoid(problem, sine_frequencies, sine_phases, on_step=step)
@@ -166,14 +166,14 @@ class _count_bar:
         from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
         from rich.progress import Progress as RichProgress
 
-        from .._progress import _console
+        from .._progress import stderr_console
 
         self.bar = RichProgress(
             TextColumn("[bold]{task.description}"),
             BarColumn(),
             MofNCompleteColumn(),
             TimeElapsedColumn(),
-            console=_console(),
+            console=stderr_console(),
         )
         self.bar.__enter__()
         task = self.bar.add_task(self.name, total=self.total)

@@ -476,7 +476,7 @@ class iteration_bar:
         from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
         from rich.progress import Progress as RichProgress
 
-        from .._progress import _console
+        from .._progress import stderr_console
 
         self.bar = RichProgress(
             TextColumn("[bold]{task.description}"),
@@ -484,7 +484,7 @@ class iteration_bar:
             MofNCompleteColumn(),
             TextColumn("{task.fields[status]}"),
             TimeElapsedColumn(),
-            console=_console(),
+            console=stderr_console(),
         )
         self.bar.__enter__()
         self.task = self.bar.add_task(

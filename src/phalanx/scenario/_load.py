@@ -78,7 +78,7 @@ def resolve_source(name_or_path: str) -> tuple[str, str]:
 
 
 # --------------------------------------------------------------------- --set overrides
-def _split_path(key: str) -> list[str | int]:
+def split_path(key: str) -> list[str | int]:
     parts: list[str | int] = []
     for token in key.split("."):
         name, *indices = token.split("[")
@@ -100,7 +100,7 @@ def parse_override(text: str) -> tuple[str, object]:
     if "=" not in text:
         raise ValueError(f"--set expects key=value, got {text!r}")
     key, value = (s.strip() for s in text.split("=", 1))
-    _split_path(key)
+    split_path(key)
     try:
         parsed = parse_toml(f"v = {value}")["v"]
     except tomllib.TOMLDecodeError:
@@ -190,7 +190,7 @@ def _bad_text(text: str) -> str | None:
 
 def apply_overrides(data: dict, overrides: list[tuple[str, object]]) -> dict:
     for key, value in overrides:
-        parts = _split_path(key)
+        parts = split_path(key)
         node = data
         for k, part in enumerate(parts[:-1]):
             nxt = parts[k + 1]
@@ -265,7 +265,7 @@ def with_overrides(data: dict, overrides: Overrides, source: str) -> dict:
         if isinstance(overrides, Mapping):
             pairs = [(str(k), v) for k, v in overrides.items()]
             for key, _ in pairs:
-                _split_path(key)
+                split_path(key)
         else:
             texts = [overrides] if isinstance(overrides, str) else list(overrides or [])
             pairs = [parse_override(o) for o in texts]

@@ -31,12 +31,12 @@ from pydantic import Field, model_validator
 from .._errors import Problem, Problems, ScenarioError, SweepError
 from ..scenario._load import (
     UnreadableToml,
-    _split_path,
     apply_overrides,
     parse_override,
     parse_toml,
     resolve_source,
     scenario_to_toml,
+    split_path,
     validate_scenario,
 )
 from ..scenario._schema import Scenario
@@ -264,7 +264,7 @@ def grid_dim_names(keys: Sequence[str], reserved: frozenset[str] = STORE_NAMES) 
 def _tokens(key: str) -> list[str]:
     """`robots[4].params.d1` -> ["robots4", "params", "d1"] (indices joined to their list)."""
     out: list[str] = []
-    for part in _split_path(key):
+    for part in split_path(key):
         if isinstance(part, int) and out:
             out[-1] += str(part) if out[-1][-1].isalpha() else f"_{part}"
         else:
@@ -329,7 +329,7 @@ def _expand(key: str, base: dict, root_index: int) -> list[str]:
     if "[*]" not in key:
         return [key]
     head, tail = key.split("[*]", 1)
-    lst = _lookup(base, _split_path(head))
+    lst = _lookup(base, split_path(head))
     if not isinstance(lst, list):
         raise ValueError(f"{head!r} is not a list in the base scenario")
     idx = [k for k in range(len(lst)) if not (head == "robots" and k == root_index)]
@@ -340,7 +340,7 @@ def _expand(key: str, base: dict, root_index: int) -> list[str]:
 
 
 def _base_value(key: str, dump: dict) -> float | None:
-    parts = _split_path(key)
+    parts = split_path(key)
     v = _lookup(dump, parts)
     if (
         v is None
@@ -568,7 +568,7 @@ def _grid_key_problems(grid_keys: tuple[str, ...]) -> list[Problem]:
     problems = []
     for key in grid_keys:
         try:
-            _split_path(key)
+            split_path(key)
         except ValueError as exc:
             problems.append(Problem(f"grid.{key}", str(exc)))
     return problems
