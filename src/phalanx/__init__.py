@@ -50,6 +50,7 @@ __all__ = [
     "animate",
     "build",
     "bundled_scenarios",
+    "bundled_sweeps",
     "compare",
     "controller_kinds",
     "enable_compilation_cache",
@@ -105,6 +106,7 @@ _LAZY = {  # public name -> (private module, name there); imported on first use
     "animate": (".io._animate", "write_animation"),
     "build": ("._simulation", "build"),
     "bundled_scenarios": (".scenario._load", "bundled_scenarios"),
+    "bundled_sweeps": (".sweep._spec", "bundled_sweeps"),
     "compare": (".sweep._compare", "compare"),
     "controller_kinds": ("._plugins", "controller_kinds"),
     "enable_compilation_cache": ("._config", "enable_compilation_cache"),
@@ -189,5 +191,5 @@ if TYPE_CHECKING:
     from .sweep._compare import Comparison, compare
     from .sweep._replay import Replay, replay
     from .sweep._runner import SweepReport, run_sweep
-    from .sweep._spec import SweepPlan, load_sweep
+    from .sweep._spec import SweepPlan, bundled_sweeps, load_sweep
     from .sweep._summary import SweepSummary, open_sweep, summarize_sweep

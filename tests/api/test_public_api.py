@@ -49,6 +49,7 @@ PUBLIC = [
     "animate",
     "build",
     "bundled_scenarios",
+    "bundled_sweeps",
     "compare",
     "controller_kinds",
     "enable_compilation_cache",
@@ -93,6 +94,14 @@ def test_bundled_scenarios_are_listed_with_descriptions():
     bundled = px.bundled_scenarios()
     assert {"paper-sine", "paper-impulse", "tree-20"} <= set(bundled)
     assert all(isinstance(d, str) and d for d in bundled.values())
+
+
+def test_bundled_sweeps_are_listed_with_descriptions_and_load_by_name():
+    bundled = px.bundled_sweeps()
+    assert {"paper-mc", "paper-gains", "hardened-mc", "hardware-delay"} <= set(bundled)
+    assert all(isinstance(d, str) and d for d in bundled.values())
+    plan = px.load_sweep("paper-gains")
+    assert plan.spec.name == "paper-gains" and plan.n_runs == 9
 
 
 def _run(code: str) -> subprocess.CompletedProcess:

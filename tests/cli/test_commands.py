@@ -1,5 +1,5 @@
-"""`validate`, `scenarios`, the help, the controller kinds, and the persistent compilation cache
-of a real run."""
+"""`validate`, `scenarios`, `sweeps` (and `sweep` of a bundled name), the help, the controller
+kinds, and the persistent compilation cache of a real run."""
 
 from __future__ import annotations
 
@@ -13,6 +13,7 @@ import typer
 
 from phalanx.cli._commands import app
 from phalanx.scenario._load import bundled_dir, load_scenario, validate_scenario
+from phalanx.sweep._spec import bundled_sweep_names, bundled_sweep_text, is_sweep_text
 
 from .helpers import (
     assert_bad_input,
@@ -75,6 +76,55 @@ def test_scenarios_show_prints_valid_toml(runner):
 
 def test_scenarios_show_unknown_name(runner):
     assert_bad_input(invoke(runner, "scenarios", "--show", "paper-cosine"), "paper-cosine")
+
+
+# --------------------------------------------------------------------- sweeps
+def test_sweeps_lists_the_bundled_names(runner):
+    result = invoke(runner, "sweeps")
+    assert result.exit_code == 0
+    assert set(bundled_sweep_names()) >= {"paper-mc", "paper-gains", "hardened-mc"}
+    for name in bundled_sweep_names():
+        assert name in result.stdout
+    assert "k1 x gamma_v grid" in result.stdout  # the descriptions
+
+
+def test_sweeps_show_prints_the_sweep_file(runner):
+    result = invoke(runner, "sweeps", "--show", "paper-mc")
+    assert result.exit_code == 0
+    assert result.stdout == bundled_sweep_text("paper-mc")
+    assert is_sweep_text(result.stdout)
+
+
+def test_sweeps_show_unknown_name(runner):
+    assert_bad_input(
+        invoke(runner, "sweeps", "--show", "paper-mcc"), "'paper-mcc'", "did you mean 'paper-mc'?"
+    )
+
+
+@pytest.mark.parametrize(
+    ("name", "fragment"),
+    [
+        ("nosuch", "no such sweep file, and not a bundled sweep"),
+        ("sweeps/paper-mc.toml", "did you mean 'paper-mc'?"),
+        ("paper-sine", "is a bundled scenario, not a sweep"),
+    ],
+)
+def test_sweep_of_an_unknown_name_names_the_bundled_sweeps(runner, tmp_path, name, fragment):
+    out = tmp_path / "store"
+    result = invoke(runner, "sweep", name, "--out", str(out))
+    assert_bad_input(result, f"'{name}'", fragment, *bundled_sweep_names())
+    assert not out.exists()
+
+
+def test_sweep_dry_run_and_validate_of_a_bundled_name_in_any_folder(runner, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    result = invoke(runner, "sweep", "paper-gains", "--dry-run", "--out", "gains")
+    assert result.exit_code == 0, (result.output, result.exception)
+    assert result.stdout.startswith("paper-gains: 9 grid cell(s) x 1 sample(s) = 9 run(s)")
+    result = invoke(runner, "validate", "paper-gains", "paper-sine")
+    assert result.exit_code == 0, (result.output, result.exception)
+    assert result.stdout.splitlines() == ["paper-gains: ok", "paper-sine: ok"]
+    assert not list(tmp_path.iterdir())  # a dry run writes nothing
 
 
 # --------------------------------------------------------------------- help

@@ -304,13 +304,11 @@ def test_draws_depend_on_seed_and_run_only(tmp_path):
 
 
 def test_bundled_monte_carlo_compares_controllers_on_paired_draws():
-    """sweeps/paper-mc.toml: 1000 runs, one grid cell per controller kind, the same draws in
+    """The bundled paper-mc: 1000 runs, one grid cell per controller kind, the same draws in
     every cell, labels that name the kind, and each cell's first run is a valid scenario."""
-    from pathlib import Path
-
     from phalanx.scenario._load import load_scenario
 
-    plan = load_sweep(Path(__file__).parents[2] / "sweeps" / "paper-mc.toml")
+    plan = load_sweep("paper-mc")
     assert plan.n_runs == 1000
     kinds = ["secure", "dsc-rbfn", "kinematic", "sliding-mode"]
     assert [plan.cell_label(c) for c in range(4)] == [f"controller={k}" for k in kinds]
@@ -323,22 +321,20 @@ def test_bundled_monte_carlo_compares_controllers_on_paired_draws():
 
 
 def test_bundled_chattering_sweep_reuses_the_monte_carlo_draws():
-    """sweeps/chattering.toml: run k of its eps = 0.5 cell is run k of paper-mc (same draws, so
-    docs/findings.md can compare the two stores run by run), and its metrics are valid."""
-    from pathlib import Path
-
+    """The bundled chattering sweep: run k of its eps = 0.5 cell is run k of paper-mc (same
+    draws, so docs/findings.md can compare the two stores run by run), and its metrics are
+    valid."""
     from phalanx.analysis._metrics import RUN_METRICS
     from phalanx.scenario._load import load_scenario
 
-    sweeps = Path(__file__).parents[2] / "sweeps"
-    plan, mc = load_sweep(sweeps / "chattering.toml"), load_sweep(sweeps / "paper-mc.toml")
+    plan, mc = load_sweep("chattering"), load_sweep("paper-mc")
     assert plan.n_runs == 200
     assert [plan.cell_label(c) for c in range(2)] == ["controller.eps=0.5", "controller.eps=2.0"]
     for k in (0, 17, 99):
         assert plan.overrides(k)[1:] == mc.overrides(k)[1:] == plan.overrides(100 + k)[1:]
     assert set(plan.spec.metrics) <= set(RUN_METRICS)
     assert load_scenario(plan.spec.base, plan.overrides(100)).controller.eps == 2.0
-    damping = load_sweep(sweeps / "damping-f4.toml")  # the intervention of the same section
+    damping = load_sweep("damping-f4")  # the intervention of the same section
     assert damping.n_runs == 150 and set(damping.spec.metrics) <= set(RUN_METRICS)
     for cell, d1 in enumerate((4.0, 5.0, 6.0)):  # only robot 4's d1 differs between cells
         scn = load_scenario(damping.spec.base, damping.overrides(cell * 50 + 7))

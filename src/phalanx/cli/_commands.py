@@ -1,6 +1,6 @@
 """The `phalanx` command line: run, validate, scenarios, metrics, plot, compare, animate (and
-sweep, summary, replay from cli/_sweep.py). A thin layer over the public API: each command
-reads its arguments, calls `phalanx`'s functions and prints what they return.
+sweep, sweeps, summary, replay from cli/_sweep.py). A thin layer over the public API: each
+command reads its arguments, calls `phalanx`'s functions and prints what they return.
 
 Bad input never gives a traceback: a one-line message naming the file, key or value and exit
 code 2. A run that fails numerically still writes what it computed, says which robot,
@@ -337,19 +337,20 @@ def run(
 @command()
 def validate(
     files: Annotated[
-        list[str], typer.Argument(help="Scenario or sweep files, or bundled scenario names.")
+        list[str],
+        typer.Argument(help="Scenario or sweep files, or bundled scenario or sweep names."),
     ],
     set_: Annotated[list[str] | None, typer.Option("--set", help="Overrides, key=value.")] = None,
 ) -> None:
     """Check scenario or sweep files without running them: prints 'ok' or every error."""
     import phalanx as px
 
-    from ..sweep._spec import is_sweep_file, validate_sweep_file
+    from ..sweep._spec import is_sweep, validate_sweep_file
 
     failed = False
     for f in files:
         try:
-            if is_sweep_file(f):
+            if is_sweep(f):
                 validate_sweep_file(f, set=set_ or [])
             else:
                 px.build(px.load_scenario(f, set=set_ or []))

@@ -1,5 +1,5 @@
-"""CLI commands `sweep`, `summary`, `replay` (thin layers over phalanx.run_sweep,
-summarize_sweep and replay); `register(app, command)` adds them to the typer app.
+"""CLI commands `sweep`, `sweeps`, `summary`, `replay` (thin layers over phalanx.run_sweep,
+bundled_sweeps, summarize_sweep and replay); `register(app, command)` adds them to the typer app.
 
 Bad input gives an error and exit code 2, never a traceback (a sweep file's problems are all
 listed, one per line, by `_common.one_line`); a sweep with failed runs still exits 0 (the
@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import signal
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
@@ -34,7 +35,14 @@ if TYPE_CHECKING:
 
 
 def sweep(
-    sweep_file: Annotated[Path, typer.Argument(help="A sweep file (TOML), see docs/sweeps.md.")],
+    sweep_file: Annotated[
+        str,
+        typer.Argument(
+            help="A sweep file (TOML, see docs/sweeps.md) or a bundled sweep's name "
+            "(`phalanx sweeps` lists them).",
+            show_default=False,
+        ),
+    ],
     out: Annotated[Path, typer.Option("--out", "-o", help="The sweep store (a folder).")] = Path(
         "runs/sweep"
     ),
@@ -79,9 +87,10 @@ def sweep(
     import phalanx as px
 
     from ..sweep._runner import check_scheduler_address, estimate_sweep
+    from ..sweep._spec import bundled_sweep_names, unknown_sweep_message
 
-    if not sweep_file.is_file():
-        raise fail(f"{str(sweep_file)!r}: no such sweep file")
+    if not Path(sweep_file).exists() and sweep_file not in (bundled := bundled_sweep_names()):
+        raise fail(f"{sweep_file!r}: {unknown_sweep_message(sweep_file, bundled)}")
     if scheduler is not None:
         check_scheduler_address(scheduler)  # before the plan is loaded (seconds): a typo is quick
     try:
@@ -120,7 +129,7 @@ def sweep(
         )
 
 
-def _interrupt_note(sweep_file: Path, out: Path, set_: list[str]) -> str:
+def _interrupt_note(sweep_file: str, out: Path, set_: list[str]) -> str:
     """What an interrupted sweep kept: the complete runs (by the manifest) and how to go on."""
     import shlex
 
@@ -358,7 +367,36 @@ def replay(
         )
 
 
+def sweeps(
+    show: Annotated[
+        str | None, typer.Option(help="Print this bundled sweep's file (to copy and edit).")
+    ] = None,
+) -> None:
+    """List the bundled sweeps with a one-line description each; `phalanx sweep NAME` runs
+    one."""
+    from ..sweep._spec import bundled_sweep_text, bundled_sweeps, unknown_sweep_message
+
+    bundled = bundled_sweeps()
+    if show is not None:
+        if show not in bundled:
+            raise fail(f"{show!r}: {unknown_sweep_message(show, list(bundled))}")
+        sys.stdout.write(bundled_sweep_text(show))
+        return
+    table = Table(title="bundled sweeps", title_justify="left")
+    table.add_column("name")
+    table.add_column("description")
+    for name, description in bundled.items():
+        table.add_row(escape(name), escape(description))
+    console.print(table)
+
+
 def register(app: typer.Typer) -> None:
-    """Add the `sweep`, `summary` and `replay` commands to `app`."""
-    for name, fn in (("sweep", sweep), ("summary", summary), ("replay", replay)):
+    """Add the `sweep`, `sweeps`, `summary` and `replay` commands to `app`."""
+    commands: tuple[tuple[str, Callable[..., None]], ...] = (
+        ("sweep", sweep),
+        ("sweeps", sweeps),
+        ("summary", summary),
+        ("replay", replay),
+    )
+    for name, fn in commands:
         app.command(name)(reports_errors(fn))

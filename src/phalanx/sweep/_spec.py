@@ -20,6 +20,7 @@ import os
 import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -33,12 +34,14 @@ from ..scenario._load import (
     UnreadableToml,
     _split_path,
     apply_overrides,
+    bundled_names,
     parse_override,
     parse_toml,
     resolve_source,
     scenario_to_toml,
     validate_scenario,
 )
+from ..scenario._problems import did_you_mean
 from ..scenario._schema import Scenario
 from ..scenario._types import Angle, Finite, Positive, Strict
 
@@ -403,22 +406,83 @@ def is_sweep_file(name: str | os.PathLike) -> bool:
         return False
 
 
-def load_sweep(path: str | os.PathLike, set: Sequence[str] | None = None) -> SweepPlan:
-    """Read, validate and expand a sweep file (docs/sweeps.md); `set` overrides its base
-    scenario after the file's own `set` (`--set` syntax). Raises SweepFileError (a SweepError)
-    listing every problem."""
-    path = Path(path)
-    try:
-        text = path.read_text()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise SweepFileError(str(path), [Problem("", f"cannot read sweep file: {exc}")]) from None
-    return plan_from_text(text, str(path), path.parent, set=set)
+def is_sweep(name: str | os.PathLike) -> bool:
+    """Whether `name` is a sweep file or, when no such file exists, a bundled sweep's name."""
+    if Path(name).exists():
+        return is_sweep_file(name)
+    return os.fspath(name) in bundled_sweep_names()
+
+
+# ----------------------------------------------------------------- bundled sweeps
+def bundled_sweep_dir():
+    """The folder of the sweeps that ship with phalanx (inside the package)."""
+    return resources.files("phalanx.sweep") / "bundled"
+
+
+def bundled_sweep_names() -> list[str]:
+    return sorted(
+        p.name[: -len(".toml")] for p in bundled_sweep_dir().iterdir() if p.name.endswith(".toml")
+    )
+
+
+def bundled_sweeps() -> dict[str, str]:
+    """The sweeps that ship with phalanx: {name: one-line description}; any name loads with
+    `load_sweep(name)` and runs with `phalanx sweep NAME`."""
+    return {
+        name: str(tomllib.loads(bundled_sweep_text(name)).get("description", ""))
+        for name in bundled_sweep_names()
+    }
+
+
+def bundled_sweep_text(name: str) -> str:
+    return (bundled_sweep_dir() / f"{name}.toml").read_text()
+
+
+def sweep_source(name_or_path: str | os.PathLike) -> tuple[str, str, Path]:
+    """(display name, TOML text, folder a relative `base` starts from) of a sweep file path or
+    a bundled sweep's name; a file of that name wins. Raises SweepFileError."""
+    text_name = os.fspath(name_or_path)
+    path = Path(name_or_path)
+    if path.is_file():
+        try:
+            return str(path), path.read_text(), path.parent
+        except (OSError, UnicodeDecodeError) as exc:
+            raise SweepFileError(
+                str(path), [Problem("", f"cannot read sweep file: {exc}")]
+            ) from None
+    if path.exists():
+        raise SweepFileError(str(path), [Problem("", "is not a regular file")])
+    bundled = bundled_sweep_names()
+    if text_name in bundled:
+        # a bundled sweep's relative `base` is inside the package, next to it
+        return text_name, bundled_sweep_text(text_name), Path(str(bundled_sweep_dir()))
+    raise SweepFileError(text_name, [Problem("", unknown_sweep_message(text_name, bundled))])
+
+
+def unknown_sweep_message(name: str, bundled: Sequence[str]) -> str:
+    """Why `name` is no sweep, with the closest bundled name (an old `sweeps/NAME.toml` path
+    included) and the list of them."""
+    if name in bundled_names():
+        why = "is a bundled scenario, not a sweep (`phalanx run` runs it)"
+    else:
+        hint = did_you_mean(name, bundled) or did_you_mean(Path(name).stem, bundled)
+        why = f"no such sweep file, and not a bundled sweep{hint}"
+    return f"{why} (bundled sweeps: {', '.join(bundled)}; `phalanx sweeps` lists them)"
+
+
+def load_sweep(source: str | os.PathLike, set: Sequence[str] | None = None) -> SweepPlan:
+    """Read, validate and expand a sweep file or a bundled sweep (by name, see
+    `bundled_sweeps`; docs/sweeps.md); `set` overrides its base scenario after the file's own
+    `set` (`--set` syntax). Raises SweepFileError (a SweepError) listing every problem."""
+    name, text, folder = sweep_source(source)
+    return plan_from_text(text, name, folder, set=set)
 
 
 def validate_sweep_file(path: str | os.PathLike, set: Sequence[str] | None = None) -> SweepPlan:
     """Everything `phalanx sweep` checks before it runs, without running or writing anything:
-    the file, its base scenario with `set`, every grid value, each cell's first run, and what
-    it keeps (metrics, trace variables). Raises SweepFileError listing every problem."""
+    the file (or bundled sweep), its base scenario with `set`, every grid value, each cell's
+    first run, and what it keeps (metrics, trace variables). Raises SweepFileError listing
+    every problem."""
     plan = load_sweep(path, set=set)
     outputs_of(plan)
     return plan
