@@ -1,8 +1,8 @@
 """The hardened controller's evaluation table (docs/findings.md, section 4) from sweep stores.
 
-    phalanx sweep sweeps/hardened-mc.toml --out runs/hardened-mc
-    phalanx sweep sweeps/hardening.toml --out runs/hardening
-    phalanx sweep sweeps/hardened-prior.toml --out runs/hardened-prior
+    phalanx sweep hardened-mc --out runs/hardened-mc
+    phalanx sweep hardening --out runs/hardening
+    phalanx sweep hardened-prior --out runs/hardened-prior
     python examples/hardening_evaluation.py runs/hardened-mc runs/hardening runs/hardened-prior
     python examples/hardening_evaluation.py runs/hardened-mc:40 runs/hardening   # paired rows
 
