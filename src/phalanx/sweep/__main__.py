@@ -1,4 +1,4 @@
-"""`python -m phalanx.sweep sweep|summary|replay ...` (the same commands as `phalanx`)."""
+"""`python -m phalanx.sweep sweep|sweeps|summary|replay ...` (the same commands as `phalanx`)."""
 
 from .._config import set_process_defaults
 
