@@ -24,7 +24,13 @@ without slipping, its planar motion is eqs. (2)-(3):
 - viscous damping d1 (right), d2 (left) as the hinges' damping: D v of eq. (3) is d phi' per
   wheel; motors with gear 1 and no limit on each hinge;
 - a passive caster: a frictionless sphere (condim 1) under the chassis's front edge, at
-  x = c + s / 2, so that the chassis stays level; it carries m_b g c / (c + s / 2) of the weight;
+  x = c + s / 2, so that the chassis stays level; it carries m_b g c / (c + s / 2) of the weight
+  (75 N of the paper's robot's 314 N, the wheels 120 N each). A second one at the rear edge
+  stands r / 20 above the floor: it touches only when the chassis tips back, which it does
+  when the wheel torques' reaction on the chassis, tau_r + tau_l, exceeds the weight's moment
+  m_b g c about the axle (88 N m for the paper's robot): the rear caster stops that wheelie
+  at 0.7 degrees. Touching the floor too, it would take the wheels' load (a four-point
+  support shares the load by the contacts' softness: 48 N per wheel, 218 N on the casters);
 - contacts: explicit pairs floor-wheel with the robot's Coulomb friction (so MuJoCo's rule of
   combining two geoms' friction by their maximum plays no part) and floor-caster without
   friction; robots do not collide with each other (the paper's robots do not either).
@@ -123,6 +129,11 @@ def _mujoco():
     return mujoco
 
 
+def ensure_mujoco() -> None:
+    """A MujocoMissing error (one line: how to install it) if mujoco cannot be imported."""
+    _mujoco()
+
+
 # --- the model ---------------------------------------------------------------------------------
 
 
@@ -155,6 +166,7 @@ def robot_geometry(params: RobotParams) -> dict[str, np.ndarray]:
         caster_front=p["c"] + side / 2.0,
         caster_rear=np.minimum(p["c"] - side / 2.0, -side / 4.0),
         caster_radius=p["r"] / 2.0,
+        rear_gap=p["r"] / 20.0,
     )
 
 
@@ -210,9 +222,9 @@ def fleet_mjcf(
         casters = [
             f"""
       <geom name="{n}_{end}" type="sphere" size="{_g(g["caster_radius"])}"
-            pos="{_g(g["caster_" + end])} 0 {_g(g["caster_radius"] - g["r"])}"
+            pos="{_g(g["caster_" + end])} 0 {_g(g["caster_radius"] - g["r"] + lift)}"
             contype="0" conaffinity="0" mass="0" rgba=".6 .6 .6 1"/>"""
-            for end in ("front", "rear")
+            for end, lift in (("front", 0.0), ("rear", g["rear_gap"]))
         ]
         half = g["side"] / 2.0
         bodies.append(f"""

@@ -4,16 +4,18 @@ their registration (phalanx/_registry.py), where a user's own kinds join them.""
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated, Literal
 
 import numpy as np
+from pydantic import Field
 
 from .. import _registry
 from ..plants._kinematic import KinematicUnicycle
+from ..plants._mujoco import MujocoUnicycle, ensure_mujoco
 from ..plants._torque import TorqueUnicycle
 from ..robots._dynamics import RobotParams
 from ._kinds import PlantTable
-from ._types import Speed
+from ._types import Positive, Speed, within
 
 
 class TorquePlantSpec(PlantTable):
@@ -35,6 +37,30 @@ class KinematicPlantSpec(PlantTable):
     w_max: Speed = 4.0
 
 
+class MujocoPlantSpec(PlantTable):
+    """The paper's robot as a MuJoCo rigid body (plants/_mujoco.py, docs/mujoco.md): its
+    wheels roll on a floor with Coulomb friction `friction`, so they may slip; the chassis,
+    wheels, motors and caster carry the robot's physical parameters. Needs the optional
+    mujoco package (pip install -e ".[mujoco]").
+
+    Defaults: friction 1 (rubber on concrete; the paper's robot starts to slip above about
+    18 N m of accelerating torque per wheel at 1), timestep 1 ms, integrator implicitfast
+    (the torque plant's speeds within 0.3 % over 10 s; rk4: 0.01 % at 3-4 times the cost)."""
+
+    kind: Literal["mujoco"] = "mujoco"
+    friction: Annotated[
+        within(1e-6, 1e3, "", Positive),  # type: ignore[valid-type]
+        Field(description="Coulomb friction coefficient of the wheels on the floor"),
+    ] = 1.0
+    timestep: Annotated[
+        within(1e-6, 0.01, "s", Positive),  # type: ignore[valid-type]
+        Field(description="MuJoCo's physics step [s] (contacts stay stable up to 10 ms)"),
+    ] = 0.001
+    integrator: Annotated[
+        Literal["implicitfast", "euler", "rk4"], Field(description="MuJoCo's integrator")
+    ] = "implicitfast"
+
+
 def build_torque(spec: TorquePlantSpec, body) -> TorqueUnicycle:
     """`body`: the robot's physical parameters (scenario `robot_params` with its `params`)."""
     # numpy leaves for the eqx.Module's Array fields (jit turns them into jax arrays)
@@ -52,7 +78,19 @@ def build_kinematic(spec: KinematicPlantSpec, body) -> KinematicUnicycle:
     )
 
 
+def build_mujoco(spec: MujocoPlantSpec, body) -> MujocoUnicycle:
+    """As build_torque, with the contact and the integrator; an error if mujoco is missing."""
+    ensure_mujoco()
+    return MujocoUnicycle(
+        params=build_torque(TorquePlantSpec(), body).params,
+        friction=np.asarray(spec.friction, np.float64),  # type: ignore[arg-type]
+        timestep=float(spec.timestep),
+        integrator=spec.integrator,
+    )
+
+
 _registry.plants.register("torque", TorqueUnicycle, TorquePlantSpec, build_torque, "phalanx")
 _registry.plants.register(
     "kinematic", KinematicUnicycle, KinematicPlantSpec, build_kinematic, "phalanx"
 )
+_registry.plants.register("mujoco", MujocoUnicycle, MujocoPlantSpec, build_mujoco, "phalanx")
