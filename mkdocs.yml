@@ -20,6 +20,7 @@ nav:
   - Hardening the secure controller: hardening.md
   - Worst-case attacks: attacks.md
   - Robots as they are built: hardware.md
+  - The robot as a MuJoCo body (draft): mujoco.md
   - Findings: findings.md
   - API reference: api.md
 plugins:

@@ -29,7 +29,7 @@ without slipping, its planar motion is eqs. (2)-(3):
   stands r / 20 above the floor: it touches only when the chassis tips back, which it does
   when the wheel torques' reaction on the chassis, tau_r + tau_l, exceeds the weight's moment
   m_b g c about the axle (88 N m for the paper's robot): the rear caster stops that wheelie
-  at 0.7 degrees. Touching the floor too, it would take the wheels' load (a four-point
+  at about 0.74 degrees. Touching the floor too, it would take the wheels' load (a four-point
   support shares the load by the contacts' softness: 48 N per wheel, 218 N on the casters);
 - contacts: explicit pairs floor-wheel with the robot's Coulomb friction (so MuJoCo's rule of
   combining two geoms' friction by their maximum plays no part) and floor-caster without

@@ -45,7 +45,8 @@ class MujocoPlantSpec(PlantTable):
 
     Defaults: friction 1 (rubber on concrete; the paper's robot starts to slip above about
     18 N m of accelerating torque per wheel at 1), timestep 1 ms, integrator implicitfast
-    (the torque plant's speeds within 0.3 % over 10 s; rk4: 0.01 % at 3-4 times the cost)."""
+    (the torque plant's speeds within 0.3 % over 10 s; rk4: 0.01-0.02 %, at 3 times the
+    cost)."""
 
     kind: Literal["mujoco"] = "mujoco"
     friction: Annotated[
