@@ -69,6 +69,7 @@ __all__ = [
     "run_sweep",
     "save",
     "signal_kinds",
+    "sim",
     "simulate",
     "solve_chunk",
     "summarize_sweep",
@@ -119,6 +120,7 @@ _LAZY = {  # public name -> (private module, name there); imported on first use
     "open_sweep": (".sweep._summary", "open_sweep"),
     "plant_kinds": ("._plugins", "plant_kinds"),
     "plots": (".plots", None),
+    "sim": (".sim", None),
     "register_controller": ("._plugins", "register_controller"),
     "register_plant": ("._plugins", "register_plant"),
     "register_signal": ("._plugins", "register_signal"),
@@ -151,7 +153,7 @@ def __dir__() -> list[str]:
 
 
 if TYPE_CHECKING:
-    from . import plots
+    from . import plots, sim
     from ._config import enable_compilation_cache
     from ._errors import (
         AnimationError,

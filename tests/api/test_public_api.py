@@ -68,6 +68,7 @@ PUBLIC = [
     "run_sweep",
     "save",
     "signal_kinds",
+    "sim",
     "simulate",
     "solve_chunk",
     "summarize_sweep",

@@ -4,6 +4,7 @@ at low friction, rendering, and the error when mujoco is missing (docs/mujoco.md
 
 from __future__ import annotations
 
+import os
 import sys
 
 import diffrax
@@ -323,6 +324,8 @@ def test_render_one_frame():
     try:
         image = world.render(state, width=160, height=120)
     except MujocoMissing as e:
+        if os.environ.get("PHALANX_REQUIRE_GL"):  # CI installs EGL: there it must render
+            raise
         pytest.skip(str(e))
     world.close()
     assert image.shape == (120, 160, 3) and image.dtype == np.uint8

@@ -92,6 +92,15 @@ class AttackProblem:
         original = scn.resolved()
         base = with_attack_tables(original, reach, [basis.table(s) for s in signals])
         built = build(base)
+        stepped = sorted({type(g.plant).__name__ for g in built.loop.plants
+                          if type(g.plant).stepping != "rates"})  # fmt: skip
+        if stepped:  # the gradient runs through diffrax's adjoint of the plants' rates
+            raise AttackError(
+                f"{scn.name}: the attack synthesis differentiates the closed loop, and "
+                f"{', '.join(stepped)} is stepped outside diffrax (no gradient): synthesize on "
+                "the analytic body (--set plant.kind=torque) and replay the written attack.toml "
+                "on this scenario with phalanx run"
+            )
         objective = objective_fn(built)
         custom = objective.name == "custom"
         rollout = Rollout(built, reach, gradient, full_trace=custom)

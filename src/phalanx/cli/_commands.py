@@ -605,11 +605,19 @@ def animate(
     trail: Annotated[float, typer.Option(min=0.0, help="Trail length [s].")] = 10.0,
     dpi: Annotated[int, typer.Option(min=20, max=600, help="Frame resolution [dots/inch].")] = 80,
     labels: Annotated[bool, typer.Option(help="Label each robot with its id.")] = True,
+    renderer: Annotated[
+        str,
+        typer.Option(
+            help="matplotlib (the plane from above) or mujoco (the robots as MuJoCo bodies, "
+            "offscreen: needs the mujoco extra and EGL or OSMesa)."
+        ),
+    ] = "matplotlib",
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
 ) -> None:
     """Animate a result: robots as oriented triangles labelled with their ids, sensor points,
     leader-follower links (red dashed while that link is attacked), trails, in a frame that
-    holds every robot throughout. GIF via Pillow; MP4 needs ffmpeg."""
+    holds every robot throughout; or, with --renderer mujoco, the robots as MuJoCo bodies.
+    GIF via Pillow; MP4 needs ffmpeg."""
     import phalanx as px
 
     from ..io._folder import record
@@ -626,6 +634,7 @@ def animate(
         dpi=dpi,
         labels=labels,
         progress=not quiet,
+        renderer=renderer,
     )
     record(out.parent, [written.path], source=result)
     console.print(f"wrote {written.path} ({written.frames} frames)", highlight=False)

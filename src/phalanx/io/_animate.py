@@ -15,7 +15,7 @@ from __future__ import annotations
 import subprocess
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 import xarray as xr
@@ -280,19 +280,31 @@ def write_animation(
     *,
     labels: bool = True,
     progress: Progress = False,
+    renderer: str = "matplotlib",
+    size: tuple[int, int] = (640, 480),
 ) -> Animation:
     """Animate a result into `out` (.gif through Pillow, or .mp4 with ffmpeg): robots as
     oriented triangles (with their ids when `labels`), the followers' sensor points, the
     leader-follower links (red dashed while attacked) and `trail` seconds of trails; every
     `every`-th sample is a frame, shown at `fps` frames per second, in fixed axis limits that
     hold every finite pose of the run. `progress`: True for a bar on stderr, or a function
-    called with the fraction of frames written. Raises AnimationError for an unknown format,
-    a missing encoder or an empty result."""
+    called with the fraction of frames written. `renderer = "mujoco"` draws the robots as
+    MuJoCo bodies instead, offscreen, in frames of `size` (width, height) pixels (needs the
+    mujoco extra and an OpenGL backend: EGL or OSMesa; io/_animate_mujoco.py). Raises
+    AnimationError for an unknown format or renderer, a missing encoder or an empty result."""
     out = Path(out)
     encode = _encoder(out)
     if ds.sizes["time"] == 0:
         raise AnimationError("the result has no samples")
-    scene = Scene(ds, poses(ds), trail, dpi, labels)
+    scene: Any
+    if renderer == "mujoco":
+        from ._animate_mujoco import MujocoScene
+
+        scene = MujocoScene(ds, poses(ds), *size)
+    elif renderer == "matplotlib":
+        scene = Scene(ds, poses(ds), trail, dpi, labels)
+    else:
+        raise AnimationError(f"unknown renderer {renderer!r} (matplotlib or mujoco)")
     frames = frame_indices(ds.sizes["time"], every)
     try:
         out.parent.mkdir(parents=True, exist_ok=True)

@@ -73,7 +73,13 @@ def solver_name(built) -> str:
     if built.sampled is None:
         return built.settings.method
     rate = float(built.hardware.control_rate)
-    return f"sampled-data control at {rate:g} Hz, {built.sampled.plant_solver} between instants"
+    host = [g.plant for g in built.loop.plants if type(g.plant).stepping == "host"]
+    bodies = f"{built.sampled.plant_solver} between instants"
+    if host:  # bodies stepped outside JAX, through the host loop (sim/_host_loop.py)
+        names = sorted({type(p).__name__ for p in host})
+        others = len(host) < len(built.loop.plants)
+        bodies = f"{', '.join(names)} on the host" + (f", {bodies} for the rest" if others else "")
+    return f"sampled-data control at {rate:g} Hz, {bodies}"
 
 
 def to_dataset(built: BuiltScenario, traj: Trajectory) -> xr.Dataset:

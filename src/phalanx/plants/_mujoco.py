@@ -126,6 +126,10 @@ def _mujoco():
         raise MujocoMissing(
             'the mujoco plant needs the mujoco package: pip install -e ".[mujoco]"'
         ) from None
+    except RuntimeError as e:  # mujoco refuses a MUJOCO_GL it does not know, at import
+        raise MujocoMissing(
+            f"mujoco could not start ({e}): set MUJOCO_GL to egl or osmesa, or unset it"
+        ) from None
     return mujoco
 
 
@@ -295,7 +299,7 @@ class MujocoUnicycle(Plant):
     with a leading robot axis); `host_world` builds the group's MuJoCo model, which steps it."""
 
     input: ClassVar[Literal["torque", "velocity"]] = "torque"
-    stepping: ClassVar[str] = "host"
+    stepping: ClassVar[Literal["rates", "step", "host"]] = "host"
     params: RobotParams
     friction: Array  # Coulomb friction of the wheels on the floor
     timestep: float = eqx.field(static=True, default=1e-3)  # [s], MuJoCo's physics step

@@ -664,6 +664,20 @@ class Scenario(Strict):
                 continue
             if robot.id in parent and _plant_stepping(plant) not in (None, "rates"):
                 stepped.append((robot.id, plant.kind))
+                step = getattr(plant, "timestep", None)
+                rate = self.sim.control_rate
+                if step is not None and rate is not None and step > 1.0 / rate * (1 + 1e-9):
+                    own = isinstance(robot.plant, dict) and "timestep" in robot.plant
+                    key = f"robots[{k}].plant.timestep" if own else "plant.timestep"
+                    if key not in {path for path, _ in problems}:
+                        problems.append(
+                            (
+                                key,
+                                f"{step:g} s is longer than the control period 1/"
+                                f"sim.control_rate = {1.0 / rate:g} s: a physics step may not "
+                                "span two sampling instants",
+                            )
+                        )
             if robot.id not in parent or _plant_input(plant) != "velocity":
                 continue
             try:

@@ -10,7 +10,7 @@ modules behind them are private.
 
 from ._closed_loop import ClosedLoop, FleetState, Record, Snapshot, record_of
 from ._driver import Failure, Piece, Trajectory, drive
-from ._host_loop import integrate_host
+from ._host_loop import HostStepper, integrate_host
 from ._packing import Layout
 from ._sampled import Events, event_table, integrate_sampled, run_event_table, substeps
 from ._simulate import Guards, failed_at_start
@@ -41,6 +41,7 @@ __all__ = [
     "FleetState",
     "Guards",
     "Hardware",
+    "HostStepper",
     "Layout",
     "Piece",
     "Record",

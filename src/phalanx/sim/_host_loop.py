@@ -33,6 +33,7 @@ from ._simulate import Guards, failed_at_start
 from ._step import (
     Hardware,
     SampledSettings,
+    Sensed,
     Stepping,
     StepState,
     advance,
@@ -57,23 +58,46 @@ class _Static(NamedTuple):
     model_layout: Layout
     carry_layout: Layout
     record_layout: Layout
+    sensed_layout: Layout
     stepping: Stepping
     n_sub: int
 
 
-def _host_call(static: _Static, model_buffers, carry_buffers, ev, sub_ts):
-    """One event in one compiled call: the step with the JAX bodies advanced; the applied
-    torque held over the interval and, for the host bodies, the disturbance at `sub_ts`
-    (H, W): each host group's substep times (H, W, F, 2)."""
+def _unpack(static: _Static, model_buffers, carry_buffers):
     loop, hw, guards = eqx.combine(static.model_layout.unpack(model_buffers), static.model)
-    carry: StepState = static.carry_layout.unpack(carry_buffers)
-    carry, sensed = sense(loop, hw, guards, carry, ev)
-    carry, record = control(loop, hw, static.stepping, carry, ev, sensed)
+    return loop, hw, guards, static.carry_layout.unpack(carry_buffers)
+
+
+def _act(static: _Static, loop, hw, carry: StepState, ev, sensed: Sensed, action, sub_ts):
+    """`control` (with `action` = (mask (F,), torques (F, 2)) in place of the masked
+    followers' torques) and `advance` of the JAX bodies; the applied torque held over the
+    interval and, for the host bodies, the disturbance at `sub_ts` (H, W): each host group's
+    substep times (H, W, F, 2)."""
+    carry, record = control(loop, hw, static.stepping, carry, ev, sensed, action)
     applied = loop.applied_torque(carry.tau, carry.y.motors)  # the motors at the interval's start
     tau_d = jax.vmap(jax.vmap(loop.disturbances))(sub_ts)
     carry = advance(loop, hw, static.stepping, static.n_sub, carry, ev)
-    out = (static.carry_layout.pack(carry), static.record_layout.pack(record))
-    return (*out, applied, tau_d, carry.failed)
+    packed = (static.carry_layout.pack(carry), static.record_layout.pack(record))
+    return (*packed, applied, tau_d, carry.failed)
+
+
+def _event_call(static: _Static, model_buffers, carry_buffers, ev, action, sub_ts):
+    """One whole event in one compiled call."""
+    loop, hw, guards, carry = _unpack(static, model_buffers, carry_buffers)
+    carry, sensed = sense(loop, hw, guards, carry, ev)
+    return _act(static, loop, hw, carry, ev, sensed, action, sub_ts)
+
+
+def _sense_call(static: _Static, model_buffers, carry_buffers, ev):
+    loop, hw, guards, carry = _unpack(static, model_buffers, carry_buffers)
+    carry, sensed = sense(loop, hw, guards, carry, ev)
+    return static.carry_layout.pack(carry), static.sensed_layout.pack(sensed)
+
+
+def _act_call(static: _Static, model_buffers, carry_buffers, ev, sensed_buffers, action, sub_ts):
+    loop, hw, _, carry = _unpack(static, model_buffers, carry_buffers)
+    sensed = static.sensed_layout.unpack(sensed_buffers)
+    return _act(static, loop, hw, carry, ev, sensed, action, sub_ts)
 
 
 def _host_groups(loop: ClosedLoop, carry: StepState) -> list[_HostGroup]:
@@ -115,24 +139,33 @@ def integrate_host(
     events = run_event_table(loop, hw, t_final, sample_rate)
     n_sub = substeps(events, settings, loop)
     chunks, _ = chunk_rows(events, settings.chunk_events)
-    run = _HostRun(loop, hw, y0, guards, events, settings, n_sub)
+    stepper = HostStepper(loop, hw, guards, y0, events, settings, n_sub)
+
+    def chunk(idx: np.ndarray) -> Piece:
+        records = [stepper.event(int(k)) for k in idx]
+        full = stepper.records(records, events.record[idx])
+        return sampled_piece(loop, guards, events, idx, stepper.carry(), full, n_sub)
+
     return drive(
-        (functools.partial(run.chunk, idx) for idx in chunks),
+        (functools.partial(chunk, idx) for idx in chunks),
         t_final,
         at_start=lambda: failed_at_start(loop, y0, guards),
         on_progress=on_progress,
     )
 
 
-class _HostRun:
-    """One run's compiled call, packed carry and host worlds (made at the first chunk, so that
-    Ctrl-C while it compiles is a run interrupted before its first piece)."""
+class HostStepper:
+    """The step driven from the host, one event of the table at a time: `event(k)` runs the
+    whole event k, `sense(k)` and `act(k, sensed, action)` its two halves (phalanx.env puts an
+    agent between them). Each is one compiled call with the carry packed in a few buffers,
+    then the host bodies' own step over the interval. The programs are made at the first call
+    (so that Ctrl-C while they compile interrupts a run before its first piece)."""
 
-    def __init__(self, loop, hw, y0, guards, events: Events, settings: SampledSettings,
-                 n_sub: int) -> None:  # fmt: skip
+    def __init__(self, loop: ClosedLoop, hw: Hardware, guards: Guards, y0: FleetState,
+                 events: Events, settings: SampledSettings, n_sub: int) -> None:  # fmt: skip
         self.loop, self.hw, self.y0, self.guards = loop, hw, y0, guards
         self.events, self.settings, self.n_sub = events, settings, n_sub
-        self.program: Any = None
+        self._programs: Any = None
 
     def _start(self) -> None:
         loop, hw, guards = self.loop, self.hw, self.guards
@@ -142,61 +175,110 @@ class _HostRun:
         self.width = max([1, *(g.world.substeps(dt) for g in self.groups for dt in steps)])
         dynamic, static_model = eqx.partition((loop, hw, guards), eqx.is_array)
         ev0 = self._row(0)
+        sensed = eqx.filter_eval_shape(lambda c: sense(loop, hw, guards, c, ev0)[1], carry)
+        sensed0 = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), sensed)
         shapes = eqx.filter_eval_shape(
-            lambda c: control(loop, hw, self.settings.stepping, c, ev0,
-                              sense(loop, hw, guards, c, ev0)[1])[1], carry)  # fmt: skip
-        record0 = jax.tree.map(lambda s: np.zeros(s.shape, s.dtype), shapes)
-        self.record0 = record0
-        static = _Static(static_model, Layout(dynamic), Layout(carry), Layout(record0),
-                         self.settings.stepping, self.n_sub)  # fmt: skip
+            lambda c: control(loop, hw, self.settings.stepping, c, ev0, sensed0)[1], carry
+        )
+        self.record0 = jax.tree.map(lambda s: np.zeros(s.shape, s.dtype), shapes)
+        static = _Static(static_model, Layout(dynamic), Layout(carry), Layout(self.record0),
+                         Layout(sensed0), self.settings.stepping, self.n_sub)  # fmt: skip
         self.static = static
         self.model = static.model_layout.pack(dynamic)
-        self.carry = tuple(np.asarray(b) for b in static.carry_layout.pack(carry))
-        self.program = jax.jit(functools.partial(_host_call, static))
+        self._carry0 = tuple(np.asarray(b) for b in static.carry_layout.pack(carry))
+        self._carry = self._carry0
+        n_f = len(loop.followers)
+        self.no_action = (np.zeros(n_f, bool), np.zeros((n_f, 2)))
+        self._programs = tuple(
+            jax.jit(functools.partial(f, static)) for f in (_event_call, _sense_call, _act_call)
+        )
+
+    def restart(self) -> None:
+        """Back to t = 0 (the carry of the initial state), the programs kept."""
+        if self._programs is None:
+            self._start()
+        self._carry = self._carry0
+
+    def share_programs(self, other: HostStepper) -> bool:
+        """Take `other`'s compiled programs if they fit this run (the same structure: another
+        seed of one scenario), so that nothing compiles again; whether they did."""
+        if self._programs is None:
+            self._start()
+        if other._programs is None:
+            return False
+        mine, theirs = self.static, other.static
+        fits = (
+            (mine.stepping, mine.n_sub) == (theirs.stepping, theirs.n_sub)
+            and all(
+                a.treedef == b.treedef and a.slots == b.slots
+                for a, b in zip(mine[1:5], theirs[1:5], strict=True)
+            )
+            and _same(mine.model, theirs.model)
+        )
+        if fits:
+            self._programs = other._programs
+        return fits
 
     def _row(self, k: int) -> tuple:
         e = self.events
-        return (
-            jnp.asarray(e.time[k]),
-            jnp.asarray(e.step[k]),
-            jnp.asarray(e.control[k]),
-            jnp.asarray(e.broadcast[k]),
-            jnp.asarray(e.period[k]),
-            jnp.asarray(e.number[k]),
-        )
+        return (e.time[k], e.step[k], e.control[k], e.broadcast[k], e.period[k], e.number[k])
 
-    def chunk(self, idx: np.ndarray) -> Piece:
-        if self.program is None:
+    def _sub_ts(self, k: int) -> np.ndarray:
+        e, dt = self.events, float(self.events.step[k])
+        rows = [e.time[k] + np.arange(self.width) * (dt / max(1, g.world.substeps(dt)))
+                for g in self.groups]  # fmt: skip
+        return np.array(rows or [np.full(self.width, e.time[k])])
+
+    def event(self, k: int, action=None) -> tuple | None:
+        """Event k whole; its record's buffers if it is an output time (None otherwise)."""
+        if self._programs is None:
             self._start()
-        e = self.events
-        records: list[tuple] = []
-        failed = False
-        for k in idx:
-            dt = float(e.step[k])
-            sub_ts = np.array([e.time[k] + np.arange(self.width) * (dt / max(1, n))
-                               for n in (g.world.substeps(dt) for g in self.groups)] or
-                              [np.full(self.width, e.time[k])])  # fmt: skip
-            row = (e.time[k], e.step[k], e.control[k], e.broadcast[k], e.period[k], e.number[k])
-            carry_b, record_b, applied, tau_d, failed_now = self.program(
-                self.model, self.carry, row, sub_ts
-            )
-            carry_np = [np.array(b) for b in carry_b]  # writable host copies
-            failed = bool(failed_now)
-            if self.groups and not failed and dt > 0.0:
-                self._step_host(carry_np, np.asarray(applied), np.asarray(tau_d), dt)
-            self.carry = tuple(carry_np)
-            if e.record[k]:
-                records.append(tuple(np.asarray(b) for b in record_b))
-            else:
-                records.append(())
-        carry = jax.tree.map(np.asarray, self.static.carry_layout.unpack(self.carry))
-        kept = [r for r in records if r]
-        if kept:
-            stacked = tuple(np.stack(col) for col in zip(*kept, strict=True))
-            full = _expand(self.static.record_layout.unpack_rows(stacked), e.record[idx])
-        else:  # no output in this block: sampled_piece keeps none of these rows
-            full = jax.tree.map(lambda a: np.broadcast_to(a, (len(idx), *a.shape)), self.record0)
-        return sampled_piece(self.loop, self.guards, e, idx, carry, full, self.n_sub)
+        out = self._programs[0](self.model, self._carry, self._row(k),
+                                action or self.no_action, self._sub_ts(k))  # fmt: skip
+        return self._finish(k, *out)
+
+    def sense(self, k: int):
+        """The first half of event k; the Sensed buffers that `act` takes (`sensed` unpacks
+        them)."""
+        if self._programs is None:
+            self._start()
+        carry, sensed = self._programs[1](self.model, self._carry, self._row(k))
+        self._carry = tuple(np.asarray(b) for b in carry)
+        return sensed
+
+    def sensed(self, buffers) -> Sensed:
+        return self.static.sensed_layout.unpack(buffers)
+
+    def act(self, k: int, sensed, action=None) -> tuple | None:
+        """The second half of event k, after `sense(k)` gave `sensed`; `action` = (mask (F,),
+        torques (F, 2)) in place of the masked followers' controller torques."""
+        out = self._programs[2](self.model, self._carry, self._row(k), sensed,
+                                action or self.no_action, self._sub_ts(k))  # fmt: skip
+        return self._finish(k, *out)
+
+    def _finish(self, k, carry_b, record_b, applied, tau_d, failed) -> tuple | None:
+        carry_np = [np.array(b) for b in carry_b]  # writable host copies
+        dt = float(self.events.step[k])
+        if self.groups and not bool(failed) and dt > 0.0:
+            self._step_host(carry_np, np.asarray(applied), np.asarray(tau_d), dt)
+        self._carry = tuple(carry_np)
+        return tuple(np.asarray(b) for b in record_b) if self.events.record[k] else None
+
+    def carry(self) -> StepState:
+        """The carry now, as numpy."""
+        if self._programs is None:
+            self._start()
+        return jax.tree.map(np.asarray, self.static.carry_layout.unpack(self._carry))
+
+    def records(self, records: list, record_mask: np.ndarray):
+        """The Record of a block of events (leaves with the block's event axis) from the
+        buffers `event` returned; rows of non-output events are filler."""
+        kept = [r for r in records if r is not None]
+        if not kept:
+            return jax.tree.map(lambda a: np.broadcast_to(a, (len(records), *a.shape)),
+                                self.record0)  # fmt: skip
+        stacked = tuple(np.stack(col) for col in zip(*kept, strict=True))
+        return _expand(self.static.record_layout.unpack_rows(stacked), record_mask)
 
     def _step_host(self, carry_np: list[np.ndarray], applied: np.ndarray, tau_d: np.ndarray,
                    dt: float) -> None:  # fmt: skip
@@ -213,6 +295,14 @@ class _HostRun:
 
     def _group_state(self, g: _HostGroup):
         return self.y0.plants[g.position]
+
+
+def _same(a, b) -> bool:
+    """Two static parts of the model are equal (a program compiled for one takes the other)."""
+    try:
+        return eqx.tree_equal(a, b) is True
+    except Exception:  # a leaf without a plain equality: compile anew to be safe
+        return False
 
 
 def _expand(rec, record_mask: np.ndarray):

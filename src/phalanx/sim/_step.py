@@ -80,11 +80,15 @@ class Hardware(eqx.Module):
     # at other rates share the compiled program)
 
     @property
-    def period(self) -> Array:
+    def period(self) -> Array | np.float64:
         """[s] the control period 1 / control_rate. Behind an optimisation barrier: XLA would
         otherwise fold `x / (1 / rate)` into `x * rate`, which rounds differently from
-        dividing by the period (and the results would depend on how a formula is written)."""
-        return jax.lax.optimization_barrier(1.0 / self.control_rate)
+        dividing by the period (and the results would depend on how a formula is written).
+        Outside a trace it is a numpy float64, whatever JAX's default precision."""
+        rate = self.control_rate
+        if isinstance(rate, jax.core.Tracer):
+            return jax.lax.optimization_barrier(1.0 / rate)
+        return np.float64(1.0) / np.float64(rate)
 
 
 class StepState(NamedTuple):
@@ -182,7 +186,7 @@ def sense(loop: ClosedLoop, hw: Hardware, guards: Guards, carry: StepState, ev):
 
 # ---------------------------------------------------------------------------------- control
 def control_step(controller: FollowerController, state, m: Measurement, received: Array,
-                 period: Array, exact_filters: bool) -> ControlOutput:  # fmt: skip
+                 period: Array | float, exact_filters: bool) -> ControlOutput:  # fmt: skip
     """One follower's controller at one sample: its command from the measurement `m` and the
     leader's data as `received`, and its state one control period later with them held
     (`FollowerController.sampled_update`). Shapes are one follower's; vmap it for a group."""

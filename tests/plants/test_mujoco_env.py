@@ -1,0 +1,49 @@
+"""phalanx.env.FormationEnv on the MuJoCo body: the host-loop step cut at one follower's
+samples reproduces `simulate`, and a new seed compiles nothing."""
+
+from __future__ import annotations
+
+import jax
+import numpy as np
+import pytest
+
+import phalanx as px
+from phalanx import sim
+
+pytest.importorskip("mujoco", reason="the mujoco plant's tests need pip install -e '.[mujoco]'")
+
+from phalanx.env import FormationEnv
+
+SCENARIO = {"sim.control_rate": 100, "sim.t_final": 0.5, "plant.kind": "mujoco",
+            "plant.friction": 5.0}  # fmt: skip
+
+
+def test_the_env_on_mujoco_reproduces_simulate():
+    """Fed its own controller's torques (from the observation alone, by the public
+    control_step), the env's follower 3 has simulate's e1 at every sample (to 1e-9: the env
+    runs sense and control + advance as two compiled calls, simulate as one)."""
+    scn = px.load_scenario("paper-sine", set=SCENARIO)
+    env = FormationEnv(scn, follower=3)
+    loop, exact = env.built.loop, env.built.sampled.exact_filters
+    group = next(g for g in loop.controllers if env.slot in g.slots)
+    ctrl = jax.tree.map(lambda a: a[group.slots.index(env.slot)], group.controller)
+    e1 = []
+    with jax.enable_x64(True):
+        obs, info = env.reset(seed=0)
+        state = ctrl.initial_state(*env.controller_inputs(obs))
+        while True:
+            out = sim.control_step(ctrl, state, *env.controller_inputs(obs), env.period, exact)
+            state = out.state
+            obs, _, terminated, truncated, info = env.step(np.asarray(out.command))
+            e1.append(info["e1"])
+            if terminated or truncated:
+                break
+    assert not terminated and len(e1) == 50
+    ref = px.simulate(scn.replace(["sim.seed=0"])).e1.sel(robot=3)
+    ref = ref.sel(time=env.times[1:], method="nearest")
+    np.testing.assert_allclose(ref.time.values, env.times[1:], atol=1e-12)
+    np.testing.assert_allclose(e1, ref.values, rtol=0, atol=1e-9)
+
+    programs = env._program.stepper._programs
+    env.reset(seed=1)  # another seed: another build, the same compiled programs
+    assert env._program.stepper._programs is programs
