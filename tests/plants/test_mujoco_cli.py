@@ -90,3 +90,21 @@ def test_animate_without_an_opengl_backend_is_one_line_naming_what_to_install(mu
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and "libegl1" in lines[0] and "libosmesa6" in lines[0]
     assert not (tmp_path / "a.gif").exists()
+
+
+def test_a_sweep_over_the_floor_friction_runs_on_mujoco(tmp_path):
+    """A sweep's runs of a MuJoCo scenario go through the host loop on the dask workers."""
+    spec = tmp_path / "friction.toml"
+    spec.write_text(
+        'name = "friction"\nbase = "paper-sine"\n'
+        'set = ["sim.control_rate=100", "plant.kind=\\"mujoco\\"", "sim.t_final=0.3"]\n'
+        "samples = 1\nseed = 0\nmetrics_t_start = 0.0\n"
+        '[grid]\n"plant.friction" = [5.0, 0.3]\n'
+    )
+    done = phalanx("sweep", str(spec), "--out", str(tmp_path / "sw"), "--workers", "1", "-q")
+    assert done.returncode == 0, done.stderr
+    import phalanx as px
+
+    runs = px.open_sweep(tmp_path / "sw")
+    assert sorted(runs["friction"].values.tolist()) == [0.3, 5.0]
+    assert bool(runs.rms_e1.notnull().all())
