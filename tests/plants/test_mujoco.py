@@ -300,7 +300,10 @@ def test_mujoco_plant_kind_builds_from_a_scenario():
     from phalanx.scenario._build import _plant_groups
     from phalanx.scenario._load import load_scenario
 
-    scn = load_scenario("paper-sine", ['plant={kind="mujoco", friction=2.0, integrator="rk4"}'])
+    scn = load_scenario(
+        "paper-sine",
+        ['plant={kind="mujoco", friction=2.0, integrator="rk4"}', "sim.control_rate=100"],
+    )
     groups = _plant_groups(scn, list(scn.robots)[1:])
     plant = groups[0].plant
     assert isinstance(plant, MujocoUnicycle) and plant.integrator == "rk4"

@@ -47,3 +47,36 @@ def test_the_env_on_mujoco_reproduces_simulate():
     programs = env._program.stepper._programs
     env.reset(seed=1)  # another seed: another build, the same compiled programs
     assert env._program.stepper._programs is programs
+
+
+def _encoder_and_true_speed(friction: float) -> tuple[np.ndarray, np.ndarray]:
+    """(v from the encoders, the true v) of every follower at t = 0.2 s of paper-sine's
+    start-up on MuJoCo (exact sensors but 4096-count encoders)."""
+    scn = px.load_scenario("paper-sine", set={**SCENARIO, "plant.friction": friction,
+                                              "sensors.encoder_counts": 4096})  # fmt: skip
+    built = px.build(scn)
+    events = sim.run_event_table(built.loop, built.hardware, 0.3, built.sample_rate)
+    with jax.enable_x64(True):
+        n_sub = sim.substeps(events, built.sampled, built.loop)
+        stepper = sim.HostStepper(built.loop, built.hardware, built.guards, built.y0, events,
+                                  built.sampled, n_sub)  # fmt: skip
+        k = int(np.argmin(np.abs(events.time - 0.2)))
+        for i in range(k):
+            stepper.event(i)
+        sensed = stepper.sensed(stepper.sense(k))
+    rows = np.array(built.loop.followers)
+    return np.asarray(sensed.measurement.velocity)[:, 0], np.asarray(sensed.truth.velocities)[
+        rows, 0
+    ]
+
+
+def test_the_encoders_count_the_wheels_so_they_see_slip():
+    """The encoders of a MuJoCo body count its hinges' angles. Gripping (friction 100: the
+    start-up asks for up to ~800 N m per wheel, which slips even at friction 5), they give the
+    body's speed to within the encoders' 2.3 cm/s quantum at 100 Hz and one period's lag in the
+    start-up's acceleration; on ice the wheels spin and the encoders report far more than the
+    body moves."""
+    grip_enc, grip_true = _encoder_and_true_speed(100.0)
+    ice_enc, ice_true = _encoder_and_true_speed(0.05)
+    assert np.max(np.abs(grip_enc - grip_true)) < 0.25
+    assert np.max(ice_enc - ice_true) > 1.0

@@ -66,6 +66,16 @@ class Plant(eqx.Module):
         `stepping` is "step" must define it; pure JAX, so the sampled engine can scan it)."""
         raise NotImplementedError(f"{type(self).__name__} has no discrete step")
 
+    def wheel_angles(self, state: Any) -> Vec2:
+        """(right, left) wheel angles [rad] for the encoders, for a body that has wheels of its
+        own (a physics engine's, which may slip). Without it, the encoders integrate the wheel
+        speeds that rolling without slip gives from (v, omega)."""
+        raise NotImplementedError(f"{type(self).__name__} has no wheels of its own")
+
+    @classmethod
+    def has_wheels(cls) -> bool:
+        return cls.wheel_angles is not Plant.wheel_angles
+
     def host_world(self) -> Any:
         """For `stepping = "host"`: the host-side object that steps this group of bodies
         (`self` carries a leading robot axis). Its `step(states, commands, disturbances, dt)`

@@ -344,6 +344,10 @@ class MujocoUnicycle(Plant):
         omega = jnp.sum(z_row * state.qvel[..., 3:6], -1)
         return jnp.stack([v, omega], -1)
 
+    def wheel_angles(self, state: MujocoState) -> Vec2:
+        """The hinges' angles (right, left): what the encoders count, slip included."""
+        return state.qpos[..., 7:9]
+
     def rates(self, state, command, disturbance):
         raise NotImplementedError(
             "MujocoUnicycle is a host-stepped body (stepping = 'host'): MuJoCo integrates it, so "

@@ -220,6 +220,23 @@ class ClosedLoop(eqx.Module):
                 parts.append((g.slots, jax.vmap(lambda p, s: p.velocity(s, None))(g.plant, state)))
         return self.scatter(parts)
 
+    def wheel_angles(self, y: FleetState, integrated: Array) -> Array:
+        """(F, 2) the wheel angles the encoders count: a plant's own (`Plant.wheel_angles`, a
+        body whose wheels may slip) where it has them, `integrated` (from the no-slip wheel
+        speeds) elsewhere."""
+        parts = [
+            (g.slots, jax.vmap(type(g.plant).wheel_angles)(g.plant, state))
+            for g, state in zip(self.plants, y.plants, strict=True)
+            if type(g.plant).has_wheels()
+        ]
+        if not parts:
+            return integrated
+        own = self.scatter(parts)
+        mask = np.zeros(len(self.followers), bool)
+        for slots, _ in parts:
+            mask[np.array(slots)] = True
+        return jnp.where(mask[:, None], own, integrated)
+
     def torque_input(self) -> np.ndarray:
         """(F,) bool: the follower's plant takes wheel torques."""
         mask = np.zeros(len(self.followers), bool)

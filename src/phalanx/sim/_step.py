@@ -169,7 +169,7 @@ def sense(loop: ClosedLoop, hw: Hardware, guards: Guards, carry: StepState, ev):
     if carry.angles is not None:
         assert hw.sensors is not None and hw.sensors.encoders is not None  # angles: encoders
         assert carry.counts is not None  # encoders read at every sample
-        now = hw.sensors.encoders.count(carry.angles)
+        now = hw.sensors.encoders.count(loop.wheel_angles(y, carry.angles))
         encoder_velocity = hw.sensors.encoders.body_velocity(now, carry.counts, hw.period)
         counts = rows_where(control, now, carry.counts)
     if hw.sensors is not None:
