@@ -21,7 +21,7 @@ from .io._results import to_dataset
 from .scenario._build import BuiltScenario
 from .scenario._build import build as _build
 from .scenario._schema import Scenario
-from .sim import integrate_host, integrate_sampled
+from .sim import integrate_sampled
 from .sim._simulate import integrate
 from .sim._simulate import solve_chunk as _solve_chunk
 
@@ -75,10 +75,10 @@ def simulate(model: Scenario | BuiltScenario, *, progress: Progress = False) -> 
 
 def run_trajectory(built: BuiltScenario, on_progress=None):
     """The built run's samples: the continuous engine, or the sampled-data one when the
-    scenario has a control rate (its host loop when a body is stepped outside JAX)."""
+    scenario has a control rate (a body stepped outside JAX, such as MuJoCo's, is called back
+    from inside its compiled scan)."""
     if built.hardware is not None and built.sampled is not None:
-        engine = integrate_host if uses_host_loop(built) else integrate_sampled
-        return engine(
+        return integrate_sampled(
             built.loop, built.hardware, built.y0, built.t_final, built.sample_rate,
             built.sampled, built.guards, on_progress=on_progress,
         )  # fmt: skip
@@ -86,11 +86,6 @@ def run_trajectory(built: BuiltScenario, on_progress=None):
         built.loop, built.y0, built.t_final, built.sample_rate, built.settings, built.guards,
         on_progress=on_progress,
     )  # fmt: skip
-
-
-def uses_host_loop(built: BuiltScenario) -> bool:
-    """A follower's body is stepped on the host (a physics engine): the host-loop driver."""
-    return any(type(g.plant).stepping == "host" for g in built.loop.plants)
 
 
 def solve_chunk(loop, y0, t0: TimeLike, t1: TimeLike, ts: Times, settings, guards) -> Any:

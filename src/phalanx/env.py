@@ -43,7 +43,6 @@ from .sim import (
     Events,
     Guards,
     Hardware,
-    HostStepper,
     Layout,
     Sensed,
     Stepping,
@@ -350,9 +349,6 @@ class FormationEnv(gym.Env[np.ndarray, np.ndarray]):
         events = _run_events(built)
         model = self._model_of(built, events)
         n_sub = substeps(events, sampled, built.loop)
-        if any(type(g.plant).stepping == "host" for g in built.loop.plants):
-            self._install_host(built, seed, events, model, n_sub)
-            return
         dynamic, static_model = eqx.partition(model, eqx.is_array)
         carry = _initial_state(built.loop, hw, built.y0)
         old = self._static
@@ -369,21 +365,6 @@ class FormationEnv(gym.Env[np.ndarray, np.ndarray]):
         assert old.state_layout.matches(state0)  # the carry follows from the model's structure
         self._model = old.model_layout.pack(dynamic)
         self._state0 = old.state_layout.pack(state0)
-        self._times = events.time[np.asarray(model.samples)]
-        self._built, self._seed = built, seed
-
-    def _install_host(self, built: BuiltScenario, seed: int, events: Events, model: _Model,
-                      n_sub: int) -> None:  # fmt: skip
-        """`_install` for bodies stepped on the host (a physics engine): the same sequence
-        of events through phalanx.sim.HostStepper, one call per event."""
-        assert built.hardware is not None and built.sampled is not None  # a control rate
-        stepper = HostStepper(built.loop, built.hardware, built.guards, built.y0, events,
-                              built.sampled, n_sub)  # fmt: skip
-        old = self._program
-        if isinstance(old, _HostProgram):
-            stepper.share_programs(old.stepper)
-        self._program = _HostProgram(stepper, np.asarray(model.samples), self.slot)
-        self._model = self._state0 = ()  # the stepper holds both
         self._times = events.time[np.asarray(model.samples)]
         self._built, self._seed = built, seed
 
@@ -442,44 +423,10 @@ class FormationEnv(gym.Env[np.ndarray, np.ndarray]):
 
     def _failure_text(self) -> str:
         built = self.built
+        assert self._state is not None and self._static is not None
         with jax.enable_x64(True):
-            if isinstance(self._program, _HostProgram):
-                carry = self._program.stepper.carry()
-            else:
-                assert self._state is not None and self._static is not None
-                carry = self._static.state_layout.unpack(self._state).carry
+            carry = self._static.state_layout.unpack(self._state).carry
             return failure_of(built.loop, carry, built.guards).message(built.robot_ids)
-
-
-class _HostProgram:
-    """The env's step for bodies stepped on the host: what `_advance` does in one compiled
-    call (`control` and `advance` at the agent's sample with its torque, every event up to its
-    next sample, `sense` there), one event at a time through phalanx.sim.HostStepper. Called
-    as the compiled step is: (model, state, target, action) -> (state, readout); the state is
-    the stepper's own, so the first two are not used."""
-
-    def __init__(self, stepper: HostStepper, samples: np.ndarray, slot: int) -> None:
-        self.stepper, self.samples, self.slot = stepper, samples, slot
-        self.sensed: Any = None
-        self._readout = jax.jit(_readout, static_argnums=2)
-
-    def __call__(self, model, state, target: int, action: np.ndarray):
-        stepper, samples = self.stepper, self.samples
-        if target == 0:
-            stepper.restart()
-            start = 0
-        else:
-            agent = np.zeros(len(stepper.loop.followers), bool)
-            agent[self.slot] = True
-            torques = np.zeros((len(agent), 2))
-            torques[self.slot] = action
-            stepper.act(int(samples[target - 1]), self.sensed, (agent, torques))
-            start = int(samples[target - 1]) + 1
-        for k in range(start, int(samples[target])):
-            stepper.event(k)
-        self.sensed = stepper.sense(int(samples[target]))
-        failed = stepper.carry().failed
-        return "host", self._readout(stepper.sensed(self.sensed), jnp.asarray(failed), self.slot)
 
 
 def _sampled_scenario(scenario: Scenario | str, control_rate: float | None) -> Scenario:

@@ -20,8 +20,8 @@ SCENARIO = {"sim.control_rate": 100, "sim.t_final": 0.5, "plant.kind": "mujoco",
 
 def test_the_env_on_mujoco_reproduces_simulate():
     """Fed its own controller's torques (from the observation alone, by the public
-    control_step), the env's follower 3 has simulate's e1 at every sample (to 1e-9: the env
-    runs sense and control + advance as two compiled calls, simulate as one)."""
+    control_step), the env's follower 3 has simulate's e1 at every sample (both call MuJoCo
+    back from their compiled step)."""
     scn = px.load_scenario("paper-sine", set=SCENARIO)
     env = FormationEnv(scn, follower=3)
     loop, exact = env.built.loop, env.built.sampled.exact_filters
@@ -44,9 +44,9 @@ def test_the_env_on_mujoco_reproduces_simulate():
     np.testing.assert_allclose(ref.time.values, env.times[1:], atol=1e-12)
     np.testing.assert_allclose(e1, ref.values, rtol=0, atol=1e-9)
 
-    programs = env._program.stepper._programs
-    env.reset(seed=1)  # another seed: another build, the same compiled programs
-    assert env._program.stepper._programs is programs
+    program = env._program
+    env.reset(seed=1)  # another seed: another build, the same compiled program
+    assert env._program is program
 
 
 def _encoder_and_true_speed(friction: float) -> tuple[np.ndarray, np.ndarray]:
@@ -80,3 +80,19 @@ def test_the_encoders_count_the_wheels_so_they_see_slip():
     ice_enc, ice_true = _encoder_and_true_speed(0.05)
     assert np.max(np.abs(grip_enc - grip_true)) < 0.25
     assert np.max(ice_enc - ice_true) > 1.0
+
+
+def test_the_host_loop_and_the_scan_step_mujoco_alike():
+    """The two drivers of a MuJoCo run: the scan that calls MuJoCo back from its compiled step
+    (what simulate uses) and the host loop that steps it between compiled calls give the same
+    run (7.7e-14 m apart in e1 over 10 s when measured; 1e-9 asserted over 1 s)."""
+    scn = px.load_scenario("paper-sine", set={**SCENARIO, "sim.t_final": 1.0})
+    b = px.build(scn)
+    args = (b.loop, b.hardware, b.y0, b.t_final, b.sample_rate, b.sampled, b.guards)
+    with jax.enable_x64(True):
+        scan, host = sim.integrate_sampled(*args), sim.integrate_host(*args)
+    assert scan.failure is None and host.failure is None
+    np.testing.assert_array_equal(scan.ts, host.ts)
+    for name in ("pose", "velocity", "e1", "e2", "tau"):
+        np.testing.assert_allclose(getattr(host.record, name), getattr(scan.record, name),
+                                   rtol=0, atol=1e-9, err_msg=name)  # fmt: skip

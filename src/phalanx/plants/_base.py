@@ -19,7 +19,8 @@ a group of robots of one plant). `stepping` says how the body moves between two 
              function (a discrete-time model); driven by the sampled-data engines only
     "host"   the body is stepped outside JAX (a physics engine): `host_world()` gives an object
              whose `step(states, commands, disturbances, dt)` moves the whole group on the host
-             (numpy in and out); driven by the host-loop engine only (sim/_host_loop.py)
+             (numpy in and out); the sampled-data scan calls it back from its compiled step,
+             or the host loop (sim/_host_loop.py) steps it between compiled calls
 
 A stepped body is refused by the continuous engine (it needs `sim.control_rate`). The step seam
 these plug into is sim/_step.py (sense, control, advance; docs/plugins.md).
@@ -80,6 +81,8 @@ class Plant(eqx.Module):
         """For `stepping = "host"`: the host-side object that steps this group of bodies
         (`self` carries a leading robot axis). Its `step(states, commands, disturbances, dt)`
         takes numpy states (leading axis: the group), commands (G, 2) held over dt, the
-        disturbance at each of `substeps(dt)` substeps (n, G, 2), and returns the states dt
-        later; `substeps(dt) -> n`."""
+        disturbance at each of `substeps(dt)` substeps (n, G, 2; phalanx's drivers hold it
+        over dt too), and returns the states dt later; `substeps(dt) -> n`. The world may
+        keep state between calls for speed, but its `step` must be a function of its inputs:
+        the scan may call it again with the same ones."""
         raise NotImplementedError(f"{type(self).__name__} is not stepped on the host")

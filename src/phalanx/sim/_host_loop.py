@@ -1,21 +1,25 @@
-"""The host-loop driver of the step: bodies that move outside JAX (a physics engine now; a
-network or a real robot later).
+"""The host-loop driver of the step: bodies moved between compiled calls, on the host (a
+network or a real robot later; a physics engine now, which the scan can also call back from
+inside its compiled step, the faster way `simulate` takes).
 
 Per event of the run's event table (sim/_sampled.event_table, the same table as the compiled
 `lax.scan`), one compiled call runs the step of sim/_step.py: `sense`, `control`, and `advance`
 of the bodies that JAX integrates (the leader, every plant with `rates` or a JAX `step`, the
 motor lags, the wheel angles). It also returns what the host bodies need for the interval: the
-torque that reaches their wheels and the wheel disturbance at each of their substeps. The host
-then steps each host plant group (`Plant.host_world()`) and writes its state back into the
-carry. The carry lives on the host as a few flat buffers (sim/_packing.py), so a call passes a
-handful of arrays, not some two hundred.
+torque that reaches their wheels and the wheel disturbance, both held. The host then steps each
+host plant group (`Plant.host_world()`) and writes its state back into the carry, which lives on
+the host as a few flat buffers (sim/_packing.py), so a call passes a handful of arrays, not
+some two hundred. `HostStepper.sense` and `act` split an event where an agent or a remote
+controller acts.
 
-With no host body, a run through this driver is the scan's run (tests/sim/test_host_loop.py:
-every variable within 1e-12).
+With JAX bodies only, a run through this driver is the scan's run (tests/sim/test_step.py:
+every variable within 1e-12); with MuJoCo bodies it is the scan's run that calls MuJoCo back
+(tests/plants/test_mujoco_env.py).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from collections.abc import Callable
 from typing import Any, NamedTuple
@@ -68,24 +72,24 @@ def _unpack(static: _Static, model_buffers, carry_buffers):
     return loop, hw, guards, static.carry_layout.unpack(carry_buffers)
 
 
-def _act(static: _Static, loop, hw, carry: StepState, ev, sensed: Sensed, action, sub_ts):
+def _act(static: _Static, loop, hw, carry: StepState, ev, sensed: Sensed, action):
     """`control` (with `action` = (mask (F,), torques (F, 2)) in place of the masked
-    followers' torques) and `advance` of the JAX bodies; the applied torque held over the
-    interval and, for the host bodies, the disturbance at `sub_ts` (H, W): each host group's
-    substep times (H, W, F, 2)."""
+    followers' torques) and `advance` of the JAX bodies; for the host bodies, the applied
+    torque and the wheel disturbance, both held over the interval (as `advance` holds them for
+    a host body it steps itself)."""
     carry, record = control(loop, hw, static.stepping, carry, ev, sensed, action)
     applied = loop.applied_torque(carry.tau, carry.y.motors)  # the motors at the interval's start
-    tau_d = jax.vmap(jax.vmap(loop.disturbances))(sub_ts)
+    tau_d = loop.disturbances(ev[0])
     carry = advance(loop, hw, static.stepping, static.n_sub, carry, ev)
     packed = (static.carry_layout.pack(carry), static.record_layout.pack(record))
     return (*packed, applied, tau_d, carry.failed)
 
 
-def _event_call(static: _Static, model_buffers, carry_buffers, ev, action, sub_ts):
+def _event_call(static: _Static, model_buffers, carry_buffers, ev, action):
     """One whole event in one compiled call."""
     loop, hw, guards, carry = _unpack(static, model_buffers, carry_buffers)
     carry, sensed = sense(loop, hw, guards, carry, ev)
-    return _act(static, loop, hw, carry, ev, sensed, action, sub_ts)
+    return _act(static, loop, hw, carry, ev, sensed, action)
 
 
 def _sense_call(static: _Static, model_buffers, carry_buffers, ev):
@@ -94,10 +98,10 @@ def _sense_call(static: _Static, model_buffers, carry_buffers, ev):
     return static.carry_layout.pack(carry), static.sensed_layout.pack(sensed)
 
 
-def _act_call(static: _Static, model_buffers, carry_buffers, ev, sensed_buffers, action, sub_ts):
+def _act_call(static: _Static, model_buffers, carry_buffers, ev, sensed_buffers, action):
     loop, hw, _, carry = _unpack(static, model_buffers, carry_buffers)
     sensed = static.sensed_layout.unpack(sensed_buffers)
-    return _act(static, loop, hw, carry, ev, sensed, action, sub_ts)
+    return _act(static, loop, hw, carry, ev, sensed, action)
 
 
 def _host_groups(loop: ClosedLoop, carry: StepState) -> list[_HostGroup]:
@@ -171,8 +175,6 @@ class HostStepper:
         loop, hw, guards = self.loop, self.hw, self.guards
         carry = initial_state(loop, hw, self.y0)
         self.groups = _host_groups(loop, carry)
-        steps = [float(s) for s in self.events.step]
-        self.width = max([1, *(g.world.substeps(dt) for g in self.groups for dt in steps)])
         dynamic, static_model = eqx.partition((loop, hw, guards), eqx.is_array)
         ev0 = self._row(0)
         sensed = eqx.filter_eval_shape(lambda c: sense(loop, hw, guards, c, ev0)[1], carry)
@@ -181,8 +183,9 @@ class HostStepper:
             lambda c: control(loop, hw, self.settings.stepping, c, ev0, sensed0)[1], carry
         )
         self.record0 = jax.tree.map(lambda s: np.zeros(s.shape, s.dtype), shapes)
+        stepping = dataclasses.replace(self.settings.stepping, host_bodies="driver")
         static = _Static(static_model, Layout(dynamic), Layout(carry), Layout(self.record0),
-                         Layout(sensed0), self.settings.stepping, self.n_sub)  # fmt: skip
+                         Layout(sensed0), stepping, self.n_sub)  # fmt: skip
         self.static = static
         self.model = static.model_layout.pack(dynamic)
         self._carry0 = tuple(np.asarray(b) for b in static.carry_layout.pack(carry))
@@ -223,18 +226,11 @@ class HostStepper:
         e = self.events
         return (e.time[k], e.step[k], e.control[k], e.broadcast[k], e.period[k], e.number[k])
 
-    def _sub_ts(self, k: int) -> np.ndarray:
-        e, dt = self.events, float(self.events.step[k])
-        rows = [e.time[k] + np.arange(self.width) * (dt / max(1, g.world.substeps(dt)))
-                for g in self.groups]  # fmt: skip
-        return np.array(rows or [np.full(self.width, e.time[k])])
-
     def event(self, k: int, action=None) -> tuple | None:
         """Event k whole; its record's buffers if it is an output time (None otherwise)."""
         if self._programs is None:
             self._start()
-        out = self._programs[0](self.model, self._carry, self._row(k),
-                                action or self.no_action, self._sub_ts(k))  # fmt: skip
+        out = self._programs[0](self.model, self._carry, self._row(k), action or self.no_action)
         return self._finish(k, *out)
 
     def sense(self, k: int):
@@ -252,8 +248,8 @@ class HostStepper:
     def act(self, k: int, sensed, action=None) -> tuple | None:
         """The second half of event k, after `sense(k)` gave `sensed`; `action` = (mask (F,),
         torques (F, 2)) in place of the masked followers' controller torques."""
-        out = self._programs[2](self.model, self._carry, self._row(k), sensed,
-                                action or self.no_action, self._sub_ts(k))  # fmt: skip
+        action = action or self.no_action
+        out = self._programs[2](self.model, self._carry, self._row(k), sensed, action)
         return self._finish(k, *out)
 
     def _finish(self, k, carry_b, record_b, applied, tau_d, failed) -> tuple | None:
@@ -284,12 +280,12 @@ class HostStepper:
                    dt: float) -> None:  # fmt: skip
         """Each host group moved dt on the host; its new state written into the buffers."""
         layout = self.static.carry_layout
-        for h, g in enumerate(self.groups):
+        for g in self.groups:
             spans = [layout.span(i) for i in g.leaves]
             leaves = [carry_np[b][s].reshape(shape) for b, s, shape in spans]
             state = jax.tree.unflatten(jax.tree.structure(self._group_state(g)), leaves)
-            n = g.world.substeps(dt)
-            new = g.world.step(state, applied[g.slots], tau_d[h, :n][:, g.slots], dt)
+            held = np.broadcast_to(tau_d[g.slots], (max(1, g.world.substeps(dt)), len(g.slots), 2))
+            new = g.world.step(state, applied[g.slots], held, dt)
             for (b, s, _), leaf in zip(spans, jax.tree.leaves(new), strict=True):
                 carry_np[b][s] = np.ravel(leaf)
 

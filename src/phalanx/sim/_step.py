@@ -24,7 +24,10 @@ followers, in `ClosedLoop.followers` order.
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
+import functools
+import threading
 from typing import NamedTuple
 
 import diffrax
@@ -63,10 +66,14 @@ class SampledSettings:
 
 @dataclasses.dataclass(frozen=True)
 class Stepping:
-    """The static part of SampledSettings: the plant solver and the controllers' update rule."""
+    """The static part of SampledSettings: the plant solver and the controllers' update rule,
+    and who steps the bodies that move outside JAX: `advance` itself, through a host callback
+    from inside the compiled program ("callback"), or the driver after each compiled call
+    ("driver": the host loop, sim/_host_loop.py)."""
 
     plant_solver: str
     exact_filters: bool
+    host_bodies: str = "callback"
 
 
 class Hardware(eqx.Module):
@@ -298,8 +305,10 @@ def advance(loop: ClosedLoop, hw: Hardware, stepping: Stepping, n_sub: int, carr
             ev) -> StepState:  # fmt: skip
     """The last part of an event: the bodies move to the next event, dt later, under the held
     commands: `n_sub` steps of the plant solver for the ODE bodies, a stepped plant by its own
-    step, and a body stepped on the host not at all (its driver moves it). A run that has
-    failed stays where it failed."""
+    step, a body stepped on the host by its world through a callback (or, with
+    `stepping.host_bodies = "driver"`, not at all: the driver moves it). The torque and the
+    wheel disturbance are held over the interval for a host body. A run that has failed stays
+    where it failed."""
     t, dt, *_ = ev
     y = carry.y
     dt = jnp.where(carry.failed, 0.0, dt)
@@ -309,7 +318,134 @@ def advance(loop: ClosedLoop, hw: Hardware, stepping: Stepping, n_sub: int, carr
     if any(type(g.plant).stepping == "step" for g in loop.plants):
         # a discrete step from the state at t, as a real robot's would be
         plants = _merge_steps(loop, _step_plants(loop, y, carry.tau, t, dt), plants)
+    if stepping.host_bodies == "callback" and any(
+        type(g.plant).stepping == "host" for g in loop.plants
+    ):
+        plants = _host_callbacks(loop, y, carry.tau, t, dt, plants)
     return carry._replace(y=FleetState(z.leader_pose, plants, y.ctrl, z.motors), angles=z.angles)
+
+
+def _host_callbacks(loop: ClosedLoop, y: FleetState, tau: Array, t0: Array, dt: Array,
+                    plants: tuple) -> tuple:  # fmt: skip
+    """The host-stepped groups moved dt by their worlds, called back from the compiled
+    program (a pure function of its inputs: the world takes the state it is given)."""
+    out = list(plants)
+    for i, g in enumerate(loop.plants):
+        if type(g.plant).stepping != "host":
+            continue
+        state = y.plants[i]
+        cmd = loop.pick(g.slots, loop.applied_torque(tau, y.motors))
+        dist = loop.pick(g.slots, loop.disturbances(t0))
+        wire, kinds = _to_wire((g.plant, state, cmd, dist, dt))
+        size = 2 * sum(int(np.size(leaf)) for leaf in jax.tree.leaves(state))
+        back = jax.pure_callback(functools.partial(step_on_host, kinds),
+                                 jax.ShapeDtypeStruct((size,), jnp.uint32), wire,
+                                 vmap_method="sequential")  # fmt: skip
+        out[i] = _from_wire(back, state)
+    return tuple(out)
+
+
+# What crosses to the host and back is one uint32 buffer: the float64 bits of every leaf. JAX
+# converts a callback's arguments and checks its results in the thread that calls it, where
+# float64 is off unless the process enabled it (phalanx scopes it to its own calls), so a
+# float64 would arrive as a float32; and each argument costs ~90 us per call (one buffer: 17
+# arguments took a MuJoCo run from 0.23 to 1.7 ms per event).
+def _to_wire(tree) -> tuple[Array, tuple]:
+    """`tree` = (plant, ...)'s leaves as float64 bits in one uint32 buffer, and how to undo it
+    on the host: (treedef, (shape, dtype) per leaf, how many leaves are the plant's)."""
+    leaves, treedef = jax.tree.flatten(tree)
+    sizes = [int(np.size(a)) for a in leaves]
+    starts = np.concatenate([[0], np.cumsum(sizes)]).astype(int).tolist()
+    shapes = tuple(
+        (np.shape(a), np.dtype(jnp.result_type(a)), starts[k], starts[k + 1])
+        for k, a in enumerate(leaves)
+    )
+    flat = jnp.concatenate([jnp.ravel(jnp.asarray(a, jnp.float64)) for a in leaves])
+    n_plant = len(jax.tree.leaves(tree[0]))
+    kinds = (treedef, shapes, n_plant, 2 * starts[n_plant])  # the plant's words come first
+    return jax.lax.bitcast_convert_type(flat, jnp.uint32).reshape(-1), kinds
+
+
+def _unwire(kinds: tuple, wire: np.ndarray, skip: int = 0):
+    """The host side of `_to_wire`: the tree, numpy leaves of their own dtypes (the first
+    `skip` leaves left as None: not decoded)."""
+    treedef, shapes, *_ = kinds
+    flat = np.ascontiguousarray(wire).view(np.float64)
+    leaves = [
+        None if k < skip else flat[a:b].reshape(shape).astype(dtype, copy=False)
+        for k, (shape, dtype, a, b) in enumerate(shapes)
+    ]
+    return jax.tree.unflatten(treedef, leaves)
+
+
+def _wire_back(tree) -> np.ndarray:
+    """The host's answer: every leaf's float64 bits in one fresh uint32 buffer."""
+    flat = np.concatenate([np.asarray(a, np.float64).ravel() for a in jax.tree.leaves(tree)])
+    return flat.view(np.uint32).copy()
+
+
+def _from_wire(wire: Array, like):
+    """The JAX side of `_wire_back`: a tree like `like`."""
+    flat = jax.lax.bitcast_convert_type(wire.reshape(-1, 2), jnp.float64)
+    leaves, treedef = jax.tree.flatten(like)
+    out, start = [], 0
+    for leaf in leaves:
+        n = int(np.size(leaf))
+        out.append(flat[start : start + n].reshape(np.shape(leaf)).astype(leaf.dtype))
+        start += n
+    return jax.tree.unflatten(treedef, out)
+
+
+# The worlds step on one thread of their own, with a large stack: XLA calls a callback on a
+# thread of its pool, whose stack MuJoCo's step overflows (the process crashed a few calls
+# later). One thread also serialises the worlds, whose MjData is mutated while they step.
+_HOST_STACK = 64 * 1024 * 1024  # [bytes]
+_WORLDS_KEPT = 8  # worlds kept per process (one per parameter set of a group)
+_host: dict = {}  # "pool": the executor, "worlds": parameter set -> world
+_HOST_LOCK = threading.Lock()
+
+
+def _host_pool() -> concurrent.futures.ThreadPoolExecutor:
+    pool = _host.get("pool")
+    if pool is None:
+        with _HOST_LOCK:
+            pool = _host.get("pool")
+            if pool is None:
+                previous = threading.stack_size(_HOST_STACK)
+                try:
+                    pool = concurrent.futures.ThreadPoolExecutor(1, "phalanx-host-bodies")
+                    pool.submit(lambda: None).result()  # its thread starts with that stack
+                finally:
+                    threading.stack_size(previous)
+                _host["pool"] = pool
+    return pool
+
+
+def step_on_host(kinds: tuple, wire: np.ndarray) -> np.ndarray:
+    """A host-stepped group (numpy) moved dt by its world, on the host bodies' thread: the
+    world built once per parameter set (a small cache), the command and the disturbance
+    (G, 2) held over dt. In and out as one buffer (`_to_wire` of (plant, states, commands,
+    disturbance, dt)); the plant's part is only decoded for a parameter set not seen yet."""
+    n_plant, plant_words = kinds[2], kinds[3]
+    key = (kinds, wire[:plant_words].tobytes())
+    worlds = _host.setdefault("worlds", {})
+    world = worlds.pop(key, None)
+    if world is None:
+        plant = _unwire(kinds, wire)[0]
+        world = _host_pool().submit(plant.host_world).result()
+    worlds[key] = world  # the newest last: the oldest goes first
+    while len(worlds) > _WORLDS_KEPT:
+        worlds.pop(next(iter(worlds)))
+    _, states, commands, disturbance, dt = _unwire(kinds, wire, skip=n_plant)
+    new = _host_pool().submit(_step_world, world, states, commands, disturbance, dt).result()
+    return _wire_back(new)
+
+
+def _step_world(world, states, commands, disturbance, dt):
+    dt = float(dt)
+    n = world.substeps(dt)
+    held = np.broadcast_to(np.asarray(disturbance), (max(n, 1), *np.shape(disturbance)))
+    return world.step(states, np.asarray(commands), held, dt)
 
 
 def _merge_steps(loop: ClosedLoop, stepped: tuple, integrated: tuple) -> tuple:
