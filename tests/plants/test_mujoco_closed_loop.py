@@ -2,8 +2,8 @@
 MuJoCo with a high floor friction against the same sampled run on the torque plant of eqs.
 (2)-(3), the analytic reference.
 
-Horizon 30 s, metric window t in [10, 30] s: the paper's window starts at 10 s, after the start-
-up transient (the one part of the run in which the wheels slip at friction 5: the paper's
+Horizon 30 s, metric window t in [10, 30] s: the paper's window starts at 10 s, after the
+start-up transient (the one part of the run in which the wheels slip at friction 5: the paper's
 controller asks up to 251.1 N m per wheel there, and friction 5 holds 90 N m); 20 s of window
 carry a whole period of the attack (10 s) twice and the first 5 s of the leader's turn.
 
