@@ -1,20 +1,20 @@
 """The MuJoCo body in the closed loop against the torque plant, 80 s `paper-sine` at 100 Hz, in
 one process: first call (with compilation), run time (best of `repeats`), their ratio, and
-where the MuJoCo run's time goes. (The host loop compiles its step again in every run,
-sim/_host_loop.py `_HostRun._start`, so its "run" includes a compilation; the breakdown gives
-the time without it.)
+where the MuJoCo run's time goes.
 
-The torque plant's sampled run is one compiled `lax.scan` per 1,024 events (sim/_sampled.py);
-the MuJoCo run goes through the host loop (sim/_host_loop.py): per event, one compiled call of
-the step, host copies of the carry, and `MujocoWorld.step` of the four followers' bodies.
+The torque plant's sampled run is one compiled `lax.scan` per 1,024 events (sim/_sampled.py).
+The MuJoCo run is the same scan, whose `advance` calls the followers' MuJoCo world back once
+per event (sim/_step.py `step_on_host`: the state crosses as one buffer, the world steps on a
+thread of its own); the host loop (sim/_host_loop.py, one compiled call per event, then the
+world) is timed beside it.
 
     python benchmarks/bench_mujoco.py [--horizon 80] [--friction 5] [--repeats 3] [--profile]
 
-The breakdown wraps, for one more MuJoCo run, the compiled call of the step (timed until its
-outputs are ready), `MujocoWorld.step` and the host loop's `chunk`; the rest of `chunk` is the
-host copies of the carry, the record rows and the per-event Python. `--profile` adds
-cProfile's top functions by own time. Run on demand (not part of the tests); numbers go to
-docs/mujoco.md. Target (issue 24): MuJoCo at most 3x the torque plant's sampled run.
+The breakdown wraps, for one more MuJoCo run, the callback (`step_on_host`, on XLA's thread)
+and `MujocoWorld.step` (on the bodies' thread); the rest of the run is the compiled scan
+itself and XLA's cost of each callback. `--profile` adds cProfile's top functions by own time.
+Run on demand (not part of the tests); numbers go to docs/mujoco.md and the README. Target
+(issue 24): MuJoCo at most 3x the torque plant's sampled run.
 """
 
 from __future__ import annotations
@@ -23,7 +23,6 @@ import argparse
 import cProfile
 import pstats
 import time
-from collections import defaultdict
 
 from phalanx._config import set_process_defaults
 
@@ -34,69 +33,51 @@ import jax
 import phalanx as px
 from phalanx._simulation import run_trajectory
 from phalanx.plants import _mujoco
-from phalanx.sim import _host_loop
+from phalanx.sim import _step, integrate_host
 
 
-def timed(built, repeats: int) -> tuple[float, float, object]:
+def timed(run, repeats: int) -> tuple[float, float, object]:
     """(first call, best of `repeats` later calls, the trajectory)."""
     t0 = time.perf_counter()
-    traj = run_trajectory(built)
+    traj = run()
     first = time.perf_counter() - t0
     best = float("inf")
     for _ in range(repeats):
         t0 = time.perf_counter()
-        traj = run_trajectory(built)
+        traj = run()
         best = min(best, time.perf_counter() - t0)
     return first, best, traj
 
 
-FIRST = "first compiled call (trace, compile or cache)"
+def host_loop(built):
+    with jax.enable_x64(True):
+        return integrate_host(built.loop, built.hardware, built.y0, built.t_final,
+                              built.sample_rate, built.sampled, built.guards)  # fmt: skip
 
 
-class Breakdown:
-    """Seconds and calls per part of the host loop, by wrapping its functions in place."""
+class Wrapped:
+    """Seconds and calls of one function while in use (wrapped in place)."""
 
-    def __init__(self) -> None:
-        self.seconds: dict[str, float] = defaultdict(float)
-        self.calls: dict[str, int] = defaultdict(int)
-        self._saved: list[tuple[object, str, object]] = []
+    def __init__(self, owner, name: str) -> None:
+        self.owner, self.name, self.seconds, self.calls = owner, name, 0.0, 0
+        self.original = getattr(owner, name)
 
-    def _wrap(self, owner, name: str, label: str, block: bool = False, first: str = "") -> None:
-        """Time owner.name under `label`; its first call under `first` when given."""
-        original = getattr(owner, name)
-        self._saved.append((owner, name, original))
+    def __enter__(self):
+        original = self.original
 
         def timed_call(*args, **kwargs):
             t0 = time.perf_counter()
-            out = original(*args, **kwargs)
-            if block:
-                jax.block_until_ready(out)
-            key = first if first and not self.calls[first] else label
-            self.seconds[key] += time.perf_counter() - t0
-            self.calls[key] += 1
-            return out
+            try:
+                return original(*args, **kwargs)
+            finally:
+                self.seconds += time.perf_counter() - t0
+                self.calls += 1
 
-        setattr(owner, name, timed_call)
-
-    def __enter__(self):
-        self._wrap(_host_loop._HostRun, "chunk", "chunk")
-        self._wrap(_mujoco.MujocoWorld, "step", "MujocoWorld.step")
-        start = _host_loop._HostRun._start
-        self._saved.append((_host_loop._HostRun, "_start", start))
-        breakdown = self
-
-        def start_and_wrap(run):
-            t0 = time.perf_counter()
-            start(run)
-            breakdown.seconds["_start (trace, jit wrapper)"] += time.perf_counter() - t0
-            breakdown._wrap(run, "program", "compiled call", block=True, first=FIRST)
-
-        _host_loop._HostRun._start = start_and_wrap
+        setattr(self.owner, self.name, timed_call)
         return self
 
     def __exit__(self, *exc) -> None:
-        for owner, name, original in reversed(self._saved):
-            setattr(owner, name, original)
+        setattr(self.owner, self.name, self.original)
 
 
 def main() -> None:
@@ -111,39 +92,39 @@ def main() -> None:
     torque = px.build(px.load_scenario("paper-sine", base))
     body = ["plant.kind=mujoco", f"plant.friction={args.friction}"]
     mujoco = px.build(px.load_scenario("paper-sine", [*base, *body]))
-    t_first, t_best, t_traj = timed(torque, args.repeats)
-    m_first, m_best, m_traj = timed(mujoco, args.repeats)
+    t_first, t_best, _ = timed(lambda: run_trajectory(torque), args.repeats)
+    m_first, m_best, _ = timed(lambda: run_trajectory(mujoco), args.repeats)
+    h_first, h_best, _ = timed(lambda: host_loop(mujoco), max(1, args.repeats - 1))
     ratio = m_best / t_best
     print(f"paper-sine, {args.horizon:g} s at {args.rate:g} Hz; MuJoCo friction {args.friction:g}")
-    print(f"| plant | first call [s] | run, best of {args.repeats} [s] | plant steps |")
+    print("| run | first call [s] | run, best [s] | / torque |")
     print("|---|---|---|---|")
-    print(f"| torque (scan) | {t_first:.2f} | {t_best:.3f} | {t_traj.num_steps} |")
-    print(f"| mujoco (host loop) | {m_first:.2f} | {m_best:.3f} | {m_traj.num_steps} |")
+    print(f"| torque plant (scan) | {t_first:.2f} | {t_best:.3f} | 1.0x |")
+    print(f"| MuJoCo, called back from the scan | {m_first:.2f} | {m_best:.3f} | {ratio:.1f}x |")
+    print(f"| MuJoCo, host loop | {h_first:.2f} | {h_best:.3f} | {h_best / t_best:.1f}x |")
     print(
         f"ratio mujoco / torque: {ratio:.1f}x; target <= 3x: {'met' if ratio <= 3 else 'NOT met'}"
     )
 
-    with Breakdown() as b:
+    with Wrapped(_step, "step_on_host") as cb, Wrapped(_mujoco.MujocoWorld, "step") as world:
+        jax.clear_caches()  # the compiled scan captured the callback: trace it again, wrapped
+        run_trajectory(mujoco)
+        cb.seconds = world.seconds = cb.calls = world.calls = 0
         t0 = time.perf_counter()
         run_trajectory(mujoco)
         total = time.perf_counter() - t0
-    events = b.calls["compiled call"] + b.calls[FIRST]
-    parts = ["compiled call", FIRST, "MujocoWorld.step"]
-    inside = b.seconds["chunk"] - sum(b.seconds[k] for k in parts)
-    print(f"\nbreakdown of one more MuJoCo run: {total:.3f} s, {events} events")
+    events = cb.calls
+    rows = [
+        ("MujocoWorld.step (the physics, 10 steps of 1 ms)", world.seconds),
+        ("the rest of the callback: decode, thread hand-over, encode", cb.seconds - world.seconds),
+        ("the compiled scan and XLA's cost of each callback", total - cb.seconds),
+    ]
+    print(f"\nbreakdown of one more MuJoCo run: {total:.3f} s, {events} callbacks")
     print("| part | total [s] | share of the run | per event [us] |")
     print("|---|---|---|---|")
-    rows = [(k, b.seconds[k]) for k in parts]
-    rows.append(("rest of chunk: host copies, records, per-event Python", inside))
-    rows.append(("_start (trace, jit wrapper)", b.seconds["_start (trace, jit wrapper)"]))
-    rows.append(("outside chunk: event table, drive, record assembly", total - b.seconds["chunk"]))
     for name, s in rows:
         print(f"| {name} | {s:.3f} | {s / total:.0%} | {s / max(events, 1) * 1e6:.0f} |")
-    warm = total - b.seconds[FIRST] - b.seconds["_start (trace, jit wrapper)"]
-    print(
-        f"without the first compiled call and _start (each run compiles its own program): "
-        f"{warm:.3f} s, {warm / t_best:.1f}x the torque plant's run"
-    )
+    print(f"the physics alone is {world.seconds / t_best:.1f}x the torque plant's whole run")
 
     if args.profile:
         prof = cProfile.Profile()

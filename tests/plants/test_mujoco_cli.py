@@ -59,6 +59,7 @@ def test_bad_mujoco_keys_are_one_line_and_exit_2(tmp_path, sets, key):
     assert not (tmp_path / "x").exists()
 
 
+@pytest.mark.slow
 def test_compare_runs_on_mujoco(tmp_path):
     done = phalanx("compare", "paper-sine", *SHORT, "--set", "plant.friction=5",
                    "--controllers", "secure,kinematic", "--out", str(tmp_path / "cmp"), "-q",
@@ -92,6 +93,7 @@ def test_animate_without_an_opengl_backend_is_one_line_naming_what_to_install(mu
     assert not (tmp_path / "a.gif").exists()
 
 
+@pytest.mark.slow
 def test_a_sweep_over_the_floor_friction_runs_on_mujoco(tmp_path):
     """A sweep's runs of a MuJoCo scenario go through the host loop on the dask workers."""
     spec = tmp_path / "friction.toml"

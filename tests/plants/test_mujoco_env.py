@@ -82,6 +82,7 @@ def test_the_encoders_count_the_wheels_so_they_see_slip():
     assert np.max(ice_enc - ice_true) > 1.0
 
 
+@pytest.mark.slow
 def test_the_host_loop_and_the_scan_step_mujoco_alike():
     """The two drivers of a MuJoCo run: the scan that calls MuJoCo back from its compiled step
     (what simulate uses) and the host loop that steps it between compiled calls give the same

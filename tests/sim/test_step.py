@@ -40,6 +40,7 @@ def _assert_close(a, b, tol: float) -> None:
                                    err_msg=jax.tree_util.keystr(path))  # fmt: skip
 
 
+@pytest.mark.slow
 def test_the_host_loop_runs_the_scans_run():
     """With every body in JAX, the host-loop driver (one compiled call per event, the carry on
     the host) gives the scan's run: every recorded variable within 1e-12, with sensors, a
@@ -124,6 +125,7 @@ def stepped_kinds():
     return "test-euler", "test-numpy-euler"
 
 
+@pytest.mark.slow
 def test_a_stepped_plant_runs_in_the_scan_and_on_the_host(stepped_kinds):
     """A plant with its own discrete step runs in the scan; the same step on the host runs
     through the host loop and agrees with it (numpy and XLA may round sin/cos differently in
