@@ -12,7 +12,8 @@ no gather or scatter.
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from collections.abc import Sequence
+from typing import Any, NamedTuple
 
 import equinox as eqx
 import jax
@@ -177,6 +178,16 @@ class ClosedLoop(eqx.Module):
             out = out.at[np.array(slots)].set(values)
         return out
 
+    def scatter_tree(self, parts: Sequence[tuple[tuple[int, ...], Any]]):
+        """`scatter` of every leaf of per-group pytrees of one structure (slots, tree)."""
+        if len(parts) == 1 and self.whole(parts[0][0]):
+            return parts[0][1]
+        slots = [s for s, _ in parts]
+        return jax.tree.map(
+            lambda *leaves: self.scatter(list(zip(slots, leaves, strict=True))),
+            *[tree for _, tree in parts],
+        )
+
     def pick(self, slots: tuple[int, ...], tree):
         """The rows of `slots` of every (F, ...) leaf of `tree`."""
         if self.whole(slots):
@@ -312,15 +323,7 @@ class ClosedLoop(eqx.Module):
             taus.append((g.slots, tau_g))
             dots.append(dot_g)
             signals.append((g.slots, sig_g))
-        tau = self.scatter(taus)
-        if len(signals) == 1 and self.whole(signals[0][0]):
-            sig = signals[0][1]
-        else:
-            sig = jax.tree.map(
-                lambda *parts: self.scatter(list(zip([s for s, _ in signals], parts, strict=True))),
-                *[p for _, p in signals],
-            )
-        return tau, tuple(dots), sig
+        return self.scatter(taus), tuple(dots), self.scatter_tree(signals)
 
     def plant_rates(self, y: FleetState, tau: Array, tau_d: Array) -> tuple:
         """Each plant group's state derivative under its command: torques or velocities. A

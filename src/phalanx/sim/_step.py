@@ -215,15 +215,7 @@ def control_all(
         commands.append((g.slots, out.command))
         states.append(out.state)
         signals.append((g.slots, out.signals))
-    tau = loop.scatter(commands)
-    if len(signals) == 1 and loop.whole(signals[0][0]):
-        sig = signals[0][1]
-    else:
-        sig = jax.tree.map(
-            lambda *parts: loop.scatter(list(zip([s for s, _ in signals], parts, strict=True))),
-            *[p for _, p in signals],
-        )
-    return tau, tuple(states), sig
+    return loop.scatter(commands), tuple(states), loop.scatter_tree(signals)
 
 
 def control(loop: ClosedLoop, hw: Hardware, stepping: Stepping, carry: StepState, ev,
