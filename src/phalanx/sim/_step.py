@@ -344,7 +344,8 @@ def _host_callbacks(loop: ClosedLoop, y: FleetState, tau: Array, t0: Array, dt: 
 # arguments took a MuJoCo run from 0.23 to 1.7 ms per event).
 def _to_wire(tree) -> tuple[Array, tuple]:
     """`tree` = (plant, ...)'s leaves as float64 bits in one uint32 buffer, and how to undo it
-    on the host: (treedef, (shape, dtype) per leaf, how many leaves are the plant's)."""
+    on the host: (treedef, (shape, dtype, start, end) per leaf, how many leaves are the
+    plant's, how many words they take)."""
     leaves, treedef = jax.tree.flatten(tree)
     sizes = [int(np.size(a)) for a in leaves]
     starts = np.concatenate([[0], np.cumsum(sizes)]).astype(int).tolist()
@@ -388,9 +389,10 @@ def _from_wire(wire: Array, like):
     return jax.tree.unflatten(treedef, out)
 
 
-# The worlds step on one thread of their own, with a large stack: XLA calls a callback on a
-# thread of its pool, whose stack MuJoCo's step overflows (the process crashed a few calls
-# later). One thread also serialises the worlds, whose MjData is mutated while they step.
+# The worlds step on one thread of their own, with a large stack: stepped on the thread XLA
+# calls a callback on, MuJoCo crashed the process a few calls later (a segmentation fault in
+# XLA's next computation), and on this thread it does not (a small stack is our reading of it,
+# not a proof). One thread also serialises the worlds, whose MjData is mutated as they step.
 _HOST_STACK = 64 * 1024 * 1024  # [bytes]
 _WORLDS_KEPT = 8  # worlds kept per process (one per parameter set of a group)
 _host: dict = {}  # "pool": the executor, "worlds": parameter set -> world
