@@ -188,3 +188,24 @@ def test_the_documented_stepped_plant_runs():
     assert float(abs(ds.e1.sel(time=slice(5, None))).max()) < 0.1
     with pytest.raises(px.ScenarioError, match=r"sim\.control_rate"):
         px.load_scenario("paper-sine", set={"plant": "discrete-robot"})
+
+
+def test_the_host_steppers_halves_make_its_whole_event():
+    """HostStepper.sense then .act (where an agent or a remote controller acts) is .event."""
+    built = px.build(px.load_scenario("paper-sine", set={"sim.t_final": 0.1,
+                                                         "sim.control_rate": 100}))  # fmt: skip
+    with jax.enable_x64(True):
+        events = sim.run_event_table(built.loop, built.hardware, 0.1, built.sample_rate)
+        n_sub = sim.substeps(events, built.sampled, built.loop)
+
+        def stepper():
+            return sim.HostStepper(built.loop, built.hardware, built.guards, built.y0, events,
+                                   built.sampled, n_sub)  # fmt: skip
+
+        whole, halves = stepper(), stepper()
+        for k in range(5):
+            a = whole.event(k)
+            b = halves.act(k, halves.sense(k))
+            assert (a is None) == (b is None)
+    for x, y in zip(jax.tree.leaves(whole.carry()), jax.tree.leaves(halves.carry()), strict=True):
+        np.testing.assert_array_equal(x, y)

@@ -188,39 +188,12 @@ class HostStepper:
                          Layout(sensed0), stepping, self.n_sub)  # fmt: skip
         self.static = static
         self.model = static.model_layout.pack(dynamic)
-        self._carry0 = tuple(np.asarray(b) for b in static.carry_layout.pack(carry))
-        self._carry = self._carry0
+        self._carry = tuple(np.asarray(b) for b in static.carry_layout.pack(carry))
         n_f = len(loop.followers)
         self.no_action = (np.zeros(n_f, bool), np.zeros((n_f, 2)))
         self._programs = tuple(
             jax.jit(functools.partial(f, static)) for f in (_event_call, _sense_call, _act_call)
         )
-
-    def restart(self) -> None:
-        """Back to t = 0 (the carry of the initial state), the programs kept."""
-        if self._programs is None:
-            self._start()
-        self._carry = self._carry0
-
-    def share_programs(self, other: HostStepper) -> bool:
-        """Take `other`'s compiled programs if they fit this run (the same structure: another
-        seed of one scenario), so that nothing compiles again; whether they did."""
-        if self._programs is None:
-            self._start()
-        if other._programs is None:
-            return False
-        mine, theirs = self.static, other.static
-        fits = (
-            (mine.stepping, mine.n_sub) == (theirs.stepping, theirs.n_sub)
-            and all(
-                a.treedef == b.treedef and a.slots == b.slots
-                for a, b in zip(mine[1:5], theirs[1:5], strict=True)
-            )
-            and _same(mine.model, theirs.model)
-        )
-        if fits:
-            self._programs = other._programs
-        return fits
 
     def _row(self, k: int) -> tuple:
         e = self.events
@@ -291,14 +264,6 @@ class HostStepper:
 
     def _group_state(self, g: _HostGroup):
         return self.y0.plants[g.position]
-
-
-def _same(a, b) -> bool:
-    """Two static parts of the model are equal (a program compiled for one takes the other)."""
-    try:
-        return eqx.tree_equal(a, b) is True
-    except Exception:  # a leaf without a plain equality: compile anew to be safe
-        return False
 
 
 def _expand(rec, record_mask: np.ndarray):
