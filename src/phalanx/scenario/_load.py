@@ -27,10 +27,13 @@ def bundled_dir():
     return resources.files("phalanx.scenario") / "bundled"
 
 
+def toml_names(folder) -> list[str]:
+    """The names (without .toml) of the TOML files of a package folder, sorted."""
+    return sorted(p.name[: -len(".toml")] for p in folder.iterdir() if p.name.endswith(".toml"))
+
+
 def bundled_names() -> list[str]:
-    return sorted(
-        p.name[: -len(".toml")] for p in bundled_dir().iterdir() if p.name.endswith(".toml")
-    )
+    return toml_names(bundled_dir())
 
 
 def bundled_scenarios() -> dict[str, str]:

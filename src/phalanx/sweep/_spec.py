@@ -39,6 +39,7 @@ from ..scenario._load import (
     resolve_source,
     scenario_to_toml,
     split_path,
+    toml_names,
     validate_scenario,
 )
 from ..scenario._problems import did_you_mean
@@ -420,9 +421,7 @@ def bundled_sweep_dir():
 
 
 def bundled_sweep_names() -> list[str]:
-    return sorted(
-        p.name[: -len(".toml")] for p in bundled_sweep_dir().iterdir() if p.name.endswith(".toml")
-    )
+    return toml_names(bundled_sweep_dir())
 
 
 def bundled_sweeps() -> dict[str, str]:
