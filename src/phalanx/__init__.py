@@ -13,8 +13,9 @@ run in float64, scoped to the call (phalanx/_config.py).
 
 __version__ = "0.1.0"
 
-import importlib
-from typing import TYPE_CHECKING
+# typing's constant, not typing itself: the console script (cli.main) can catch a Ctrl-C only
+# once this package is imported, so the package imports nothing (typing alone takes tens of ms)
+TYPE_CHECKING = False
 
 __all__ = [
     "AnimationError",
@@ -141,6 +142,8 @@ def __getattr__(name: str):
     JAX's process options before JAX starts) stays cheap."""
     if name not in _LAZY:
         raise AttributeError(f"module 'phalanx' has no attribute {name!r}")
+    import importlib
+
     module, attr = _LAZY[name]
     value = importlib.import_module(module, __name__)
     value = value if attr is None else getattr(value, attr)

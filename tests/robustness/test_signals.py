@@ -217,21 +217,55 @@ def test_sigkill_loses_only_the_run_in_progress(earlier, tmp_path):
     assert_clean(run_cli("metrics", str(earlier / "result.nc"), cwd=tmp_path), 0, "")
 
 
-@pytest.mark.parametrize("delay", [0.3, 1.0, 2.0])
-def test_ctrl_c_while_phalanx_loads_is_never_lost(tmp_path, delay):
-    """While JAX loads, Python often runs its garbage-collection callback, and a Ctrl-C raised
-    inside it would be swallowed (the command carried on and exited 0): it is noted instead,
-    and the command ends as interrupted, with no traceback and no "Exception ignored" report."""
+def _loaded(pid: int, library: str) -> bool:
+    """Whether process `pid` has mapped a shared library whose path holds `library`."""
+    try:
+        return library in Path(f"/proc/{pid}/maps").read_text()
+    except OSError:  # the process ended
+        return False
+
+
+NUMPY = "numpy/_core/_multiarray_umath"  # loaded early in JAX's import
+JAXLIB = "jaxlib/_jax"  # JAX's own extension: then diffrax, the scenario, tracing, compiling
+START_UP = [(NUMPY, 0.0), (JAXLIB, 0.0), (JAXLIB, 0.3), (JAXLIB, 0.8), (JAXLIB, 1.5),
+            (JAXLIB, 2.6), (JAXLIB, 4.0)]  # fmt: skip
+IMPULSE_400 = ("run", "paper-impulse", "--set", "sim.t_final=400", "--no-figures", "-q")
+
+
+@pytest.mark.skipif(not Path("/proc/self/maps").exists(), reason="needs Linux's /proc")
+def test_ctrl_c_at_any_moment_of_start_up_stops_the_run(tmp_path):
+    """A Ctrl-C while Python, JAX and the run load (moments fixed by the libraries the process
+    has loaded, not by the clock, which a loaded machine moves) ends the command as interrupted
+    within the first chunk, with one line and no traceback. The hard case: while JAX loads and
+    traces, Python often runs its garbage-collection callback, which swallows a KeyboardInterrupt
+    raised inside it; the command used to carry the 400 s run to its end."""
     env = {**os.environ, "COLUMNS": "200", "NO_COLOR": "1"}
-    proc = subprocess.Popen(
-        [PHALANX, "validate", "paper-sine"], cwd=tmp_path, env=env, text=True,
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-    )  # fmt: skip
-    time.sleep(delay)
-    proc.send_signal(signal.SIGINT)
-    out, err = proc.communicate(timeout=120)
-    if proc.returncode == 0 and "interrupted" not in err:
-        pytest.skip(f"validate finished within {delay} s, before the signal")  # a fast machine
-    assert proc.returncode == 130, (proc.returncode, out, err)
-    assert "Traceback" not in err and "Exception ignored" not in err, err
-    assert "interrupted" in err, err
+    for library, delay in START_UP:
+        folder = tmp_path / f"{library.rsplit('/', 1)[-1]}-{delay}"
+        proc = subprocess.Popen(
+            [PHALANX, *IMPULSE_400, "-o", str(folder)], cwd=tmp_path, env=env, text=True,
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        )  # fmt: skip
+        try:
+            deadline = time.monotonic() + 120
+            while not _loaded(proc.pid, library):
+                assert proc.poll() is None, ("ended before loading", library, proc.communicate())
+                assert time.monotonic() < deadline, f"{library} never loaded"
+                time.sleep(0.002)
+            time.sleep(delay)
+            assert proc.poll() is None, ("ended before the signal", delay, proc.communicate())
+            proc.send_signal(signal.SIGINT)
+            out, err = proc.communicate(timeout=120)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.communicate()
+        moment = f"{delay} s after {library} loaded"
+        assert "Exception ignored" not in err, (moment, err)
+        assert_clean(subprocess.CompletedProcess(proc.args, proc.returncode, out, err), 130,
+                     "error: interrupted by Ctrl-C (SIGINT); ")  # fmt: skip
+        assert len(err.strip().splitlines()) == 1, (moment, err)
+        assert "is complete" not in err, (moment, err)  # it did not run to the end
+        if (folder / MANIFEST).exists():  # the samples up to the first chunk's end, marked so
+            ds = open_result(folder / "result.nc")
+            assert ds.attrs["status"] == "failed" and float(ds.time[-1]) < 400, moment

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import sys
-from typing import TYPE_CHECKING, Any
 
+TYPE_CHECKING = False  # typing's constant; typing itself is imported inside main's guard
 if TYPE_CHECKING:
+    from typing import Any
+
     from ._commands import app
 
 __all__ = ["app", "main"]
@@ -18,6 +20,9 @@ def main() -> None:
     that a Ctrl-C while typer, rich and the commands load ends with one line and exit 130, not
     a KeyboardInterrupt traceback; each command then handles its own interrupts."""
     try:
+        from ..io._interrupt import extensions_load_whole
+
+        extensions_load_whole()  # before JAX: a Ctrl-C inside its extension's start crashes it
         from ._commands import main as run_app
     except KeyboardInterrupt:
         sys.stderr.write("error: interrupted (Ctrl-C) while starting; nothing was done\n")

@@ -13,9 +13,12 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import importlib.abc
+import importlib.machinery
 import signal
 import sys
 import threading
+import types
 from collections.abc import Callable, Iterator
 from types import FrameType
 from typing import Any
@@ -36,11 +39,14 @@ class Interrupted(KeyboardInterrupt):
 
 
 class _State:
-    """Which signal arrived (None: none) and whether one must wait (depth of `deferred`)."""
+    """Which signal arrived (None: none), whether one must wait (depth of `deferred`), and the
+    swallowed ones on their way again (`_redeliver`)."""
 
-    received: int | None = None
-    pending: int | None = None
-    depth = 0
+    def __init__(self) -> None:
+        self.received: int | None = None
+        self.pending: int | None = None
+        self.depth = 0
+        self.redeliveries: list[threading.Timer] = []
 
 
 _state = _State()  # signals are process-wide: so is what they did
@@ -67,25 +73,38 @@ def _handler(signum: int, frame: FrameType | None) -> None:
 
 
 def _note_sigint(signum: int, frame: FrameType | None) -> None:
-    """Ctrl-C as Python's own handler takes it (a KeyboardInterrupt), and noted: raised
-    inside a callback whose exceptions Python ignores (JAX's garbage-collection callback runs
-    often while JAX loads) it would be lost; noted, the command still ends as interrupted."""
+    """Ctrl-C as Python's own handler takes it (a KeyboardInterrupt), and noted."""
     _state.received = signum
     signal.default_int_handler(signum, frame)
 
 
-def _unless_interrupt(report: Callable[[Any], object], unraisable: Any) -> None:
-    """`sys.unraisablehook` for everything but the KeyboardInterrupts `_note_sigint` noted."""
+REDELIVERY_DELAY = 0.05  # s: long enough for the callback that swallowed the interrupt to end
+
+
+def _redeliver(report: Callable[[Any], object], unraisable: Any) -> None:
+    """`sys.unraisablehook`: a KeyboardInterrupt raised inside a callback whose exceptions
+    Python ignores (JAX's garbage-collection callback runs often while JAX loads and traces) is
+    lost, and the command would carry on to its end; instead the signal that raised it is sent
+    again a moment later, from a timer thread, so that it interrupts wherever the main thread
+    is then (again, if that is another such callback). Everything else is reported as before."""
     if not isinstance(unraisable.exc_value, KeyboardInterrupt):
         report(unraisable)
+        return
+    signum = getattr(unraisable.exc_value, "signum", None) or _state.received or signal.SIGINT
+    timer = threading.Timer(REDELIVERY_DELAY, signal.raise_signal, args=(signum,))
+    timer.daemon = True
+    _state.redeliveries.append(timer)
+    timer.start()
 
 
 @contextlib.contextmanager
 def signals_as_interrupts() -> Iterator[None]:
     """Within the block SIGTERM and SIGHUP interrupt as Ctrl-C does (a KeyboardInterrupt),
     and `received()` says which came; SIGINT raises as Python's own handler does and is noted,
-    and the code inside (the simulator) may chain a handler of its own on it; Python's "Exception
-    ignored" report of a swallowed Ctrl-C is not printed. Outside the main thread, where
+    and the code inside (the simulator) may chain a handler of its own on it. A signal whose
+    KeyboardInterrupt Python swallowed in a callback is sent again (`_redeliver`), without
+    Python's "Exception ignored" report; one still on its way when the block ends is cancelled
+    (`received()` still says it came). Outside the main thread, where
     Python cannot install handlers, nothing changes."""
     if threading.current_thread() is not threading.main_thread():
         yield
@@ -98,10 +117,14 @@ def signals_as_interrupts() -> Iterator[None]:
     for s in others:
         signal.signal(s, _handler)
     report_unraisable = sys.unraisablehook
-    sys.unraisablehook = functools.partial(_unless_interrupt, report_unraisable)
+    sys.unraisablehook = functools.partial(_redeliver, report_unraisable)
     try:
         yield
     finally:
+        for timer in _state.redeliveries:  # with the handlers still in force: one that fired
+            timer.cancel()  # raises here, and the command ends as interrupted
+            timer.join()
+        _state.redeliveries.clear()
         sys.unraisablehook = report_unraisable
         for s, h in previous.items():
             signal.signal(s, h if h is not None else signal.SIG_DFL)
@@ -127,6 +150,50 @@ def deferred() -> Iterator[None]:
             signal.signal(s, h if h is not None else signal.SIG_DFL)
         if pending is not None:
             signal.raise_signal(pending)
+
+
+class _HeldWhileLoading(importlib.machinery.ExtensionFileLoader):
+    """A C extension's loader that holds the signals (`deferred`) from the start of its
+    module's creation to the end of its execution: an interrupt raised in either, or between
+    the two (the module created, not yet registered), crashes jaxlib's extension (SIGSEGV)."""
+
+    def create_module(self, spec: importlib.machinery.ModuleSpec) -> types.ModuleType:
+        self._held = contextlib.ExitStack()
+        self._held.enter_context(deferred())
+        try:
+            return super().create_module(spec)
+        except BaseException:
+            self._held.close()
+            raise
+
+    def exec_module(self, module: types.ModuleType) -> None:
+        with self._held:
+            super().exec_module(module)
+
+
+class _ExtensionsLoadWhole(importlib.abc.MetaPathFinder):
+    """Finds what the other finders find, and has C extensions initialise whole: a Ctrl-C that
+    lands inside jaxlib's extension while it starts crashes the process (SIGSEGV) or fails its
+    import ("Encountered an error while initializing the extension")."""
+
+    def find_spec(self, name: str, path: Any, target: Any = None) -> Any:
+        for finder in sys.meta_path:
+            if finder is self or not hasattr(finder, "find_spec"):
+                continue
+            spec = finder.find_spec(name, path, target)
+            if spec is None:
+                continue
+            if type(spec.loader) is importlib.machinery.ExtensionFileLoader:
+                spec.loader = _HeldWhileLoading(spec.loader.name, spec.loader.path)
+            return spec
+        return None
+
+
+def extensions_load_whole() -> None:
+    """From now on a signal that comes while a C extension module initialises waits until it
+    has (a fraction of a second), then interrupts as usual (the command line's first step)."""
+    if not any(isinstance(f, _ExtensionsLoadWhole) for f in sys.meta_path):
+        sys.meta_path.insert(0, _ExtensionsLoadWhole())
 
 
 INTERRUPTED_REASON = "interrupted by the user"  # the simulator's failure reason (sim/)
