@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 import random
+import shutil
 import signal
 import subprocess
 import time
@@ -103,22 +104,40 @@ def _assert_same(reference: Path, out: Path) -> None:
     assert (out / "full" / "run-000003.nc").is_file()
 
 
-def test_killed_and_interrupted_at_seeded_moments_resumes_bit_identical(reference, tmp_path):
-    (tmp_path / "sweep.toml").write_text(SWEEP)
-    out = tmp_path / "store"
-    rng = random.Random(SEED)
+def _kill_then_interrupt(cwd: Path, out: Path, rng: random.Random, scale: float) -> list[int]:
+    """A hard kill after a chunk, then a Ctrl-C after another, at seeded moments scaled by
+    `scale`; the chunks complete after each. Empty if the sweep ended before the Ctrl-C."""
     seen = []
-    for sig in (signal.SIGKILL, signal.SIGINT):  # one hard kill, one Ctrl-C, then to the end
-        proc = _start(tmp_path, "--workers", "0", *(["--resume"] if out.exists() else []))
-        _after_next_chunk(proc, out, rng.uniform(0.0, 1.5))
+    for sig in (signal.SIGKILL, signal.SIGINT):
+        proc = _start(cwd, "--workers", "0", *(["--resume"] if out.exists() else []))
+        _after_next_chunk(proc, out, scale * rng.uniform(0.0, 1.5))
         stdout, stderr = _stop(proc, sig, group=True)
         done = len(store.completed_chunks(out))
         seen.append(done)
-        if sig == signal.SIGINT and proc.returncode != 0:  # (0: it had finished already)
+        assert store.damage(out) == []  # what is listed is intact, whenever it stopped
+        if sig == signal.SIGINT:
+            if proc.returncode == 0:  # it had finished: the Ctrl-C came too late
+                return []
             assert_clean(subprocess.CompletedProcess([], proc.returncode, stdout, stderr), 130,
                          f"{done}/{N_RUNS} runs are complete in 'store'")  # fmt: skip
             assert "--resume` continues" in stderr
-        assert store.damage(out) == []  # what is listed is intact, whenever it stopped
+    return seen
+
+
+def test_killed_and_interrupted_at_seeded_moments_resumes_bit_identical(reference, tmp_path):
+    """Killed, interrupted, then resumed to the end: the same sweep, bit for bit. A Ctrl-C that
+    comes after the sweep's end is tried again, sooner, on a fresh store; never passed over."""
+    (tmp_path / "sweep.toml").write_text(SWEEP)
+    out = tmp_path / "store"
+    rng = random.Random(SEED)
+    for scale in (1.0, 0.3, 0.0):
+        if out.exists():
+            shutil.rmtree(out)
+        seen = _kill_then_interrupt(tmp_path, out, rng, scale)
+        if seen:
+            break
+    else:
+        pytest.fail("the sweep ended before the Ctrl-C at every timing tried")
     proc = run_cli("sweep", "sweep.toml", "--out", "store", "--resume", "--workers", "0", "-q",
                    cwd=tmp_path)  # fmt: skip
     assert_clean(proc, 0, "")
@@ -131,13 +150,20 @@ def test_killed_and_interrupted_at_seeded_moments_resumes_bit_identical(referenc
 @pytest.mark.parametrize(("sig", "group", "code"), [(signal.SIGINT, True, 130),
                                                      (signal.SIGTERM, False, 143)])  # fmt: skip
 def test_a_dask_sweep_stops_quietly_on_a_signal(tmp_path, sig, group, code):
+    """A signal after the first chunk stops the dask sweep with one line; one that comes after
+    the sweep's end is tried again, sooner, on a fresh store; never passed over."""
     (tmp_path / "sweep.toml").write_text(SWEEP)
     out = tmp_path / "store"
-    proc = _start(tmp_path, "--workers", "2")
-    _after_next_chunk(proc, out, 0.3)
-    stdout, stderr = _stop(proc, sig, group)
-    if proc.returncode == 0:
-        pytest.skip("the sweep finished before the signal")  # a slow machine's first chunk
+    for delay in (0.3, 0.0):
+        if out.exists():
+            shutil.rmtree(out)
+        proc = _start(tmp_path, "--workers", "2")
+        _after_next_chunk(proc, out, delay)
+        stdout, stderr = _stop(proc, sig, group)
+        if proc.returncode != 0:
+            break
+    else:
+        pytest.fail("the sweep ended before the signal at every timing tried")
     done = len(store.completed_chunks(out))
     assert_clean(subprocess.CompletedProcess([], proc.returncode, stdout, stderr), code,
                  f"{done}/{N_RUNS} runs are complete in 'store'; `phalanx sweep sweep.toml "
