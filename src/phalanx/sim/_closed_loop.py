@@ -365,6 +365,7 @@ class ClosedLoop(eqx.Module):
         return self.evaluate(t, y).record
 
 
+@eqx.filter_jit  # one program, not some eighty operations each compiled eagerly (seconds)
 def initial_fleet_state(loop: ClosedLoop, leader_pose: Array, poses: Array, velocities: Array):
     """FleetState at t = 0: each plant's state from the initial poses and velocities, then each
     controller's own initialisation (alpha_f(0) = alpha(0))."""
