@@ -113,22 +113,23 @@ def test_replay_random_runs_bit_for_bit(inline_store):
 
 @pytest.mark.slow
 def test_same_results_with_dask_workers_and_chunk_sizes(inline_store, tmp_path):
+    """Two dask worker processes with chunks of one run: the inline store's values, bit for bit
+    (chunks of two there; one cluster here, since each costs its workers' compilation)."""
     ref = store.open_runs(inline_store)
-    for workers, chunk in ((1, 3), (2, 1)):  # (worker processes, chunk size)
-        plan = load_sweep(write_sweep(tmp_path, chunk, name=f"s{workers}.toml"))
-        out = tmp_path / f"store{workers}"
-        report = run_sweep(plan, out, workers=workers)
-        assert not report.task_errors
-        ds = store.open_runs(out)
-        assert list(ds.run.values) == list(range(N_RUNS))
-        assert len(store.completed_chunks(out, plan.chunks_per_cell)) == plan.n_chunks
-        assert plan.n_chunks == 2 * math.ceil(3 / chunk)  # chunks never straddle two cells
-        for m, b in metric_bits(ds).items():
-            np.testing.assert_array_equal(b, metric_bits(ref)[m], err_msg=f"{m} {workers}")
-        np.testing.assert_array_equal(store.bits(ds.trace_e2), store.bits(ref.trace_e2))
-        assert list(ds.status.values) == list(ref.status.values)
-        assert list(ds.error.values) == list(ref.error.values)
-        np.testing.assert_array_equal(ds.overrides.values, ref.overrides.values)
+    plan = load_sweep(write_sweep(tmp_path, 1, name="s2.toml"))
+    out = tmp_path / "store2"
+    report = run_sweep(plan, out, workers=2)
+    assert not report.task_errors
+    ds = store.open_runs(out)
+    assert list(ds.run.values) == list(range(N_RUNS))
+    assert len(store.completed_chunks(out, plan.chunks_per_cell)) == plan.n_chunks
+    assert plan.n_chunks == 2 * 3  # chunks never straddle two cells
+    for m, b in metric_bits(ds).items():
+        np.testing.assert_array_equal(b, metric_bits(ref)[m], err_msg=m)
+    np.testing.assert_array_equal(store.bits(ds.trace_e2), store.bits(ref.trace_e2))
+    assert list(ds.status.values) == list(ref.status.values)
+    assert list(ds.error.values) == list(ref.error.values)
+    np.testing.assert_array_equal(ds.overrides.values, ref.overrides.values)
 
 
 @pytest.mark.slow
