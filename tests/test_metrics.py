@@ -10,6 +10,7 @@ import pandas as pd
 import pytest
 import xarray as xr
 
+import phalanx as px
 from phalanx._errors import ResultError
 from phalanx.analysis import _metrics as mt
 
@@ -353,3 +354,17 @@ def test_a_follower_without_torque_is_not_warned_about():
     said, df = _caught(ds)
     assert df[["peak_tau", "effort", "tv_tau", "hf_tau", "f_tau"]].isna().all().all()
     assert said == []
+
+
+def test_a_metric_warning_points_at_the_line_that_called_phalanx():
+    """However deep inside phalanx the warning arises (metrics directly, or through the
+    report's frame that compare and sweeps use), it names the user's file and line."""
+    from phalanx.analysis._report import metrics_frame
+
+    ds = _ds_until(1.5)
+    for call in (lambda: px.metrics(ds), lambda: metrics_frame({"run": ds})):
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", mt.MetricWarning)
+            call()
+        assert caught, "the short run warns"
+        assert {w.filename for w in caught} == {__file__}

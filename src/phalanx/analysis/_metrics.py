@@ -18,6 +18,7 @@ import pandas as pd
 import xarray as xr
 
 from .._errors import ResultError
+from .._warnings import caller_stacklevel
 
 PAPER_T_START = 10.0  # [s] the paper's analysis window starts here (Section 4)
 # Runs at least this long use the paper's window, shorter ones their second half: the two rules
@@ -674,9 +675,10 @@ def undetermined(table: xr.Dataset, ds: xr.Dataset, window: Window) -> list[str]
 
 
 def warn(messages: Iterable[str], prefix: str = "") -> None:
-    """Emit each message as a MetricWarning (pointing at the caller of the public function)."""
+    """Emit each message as a MetricWarning, pointing at the user's line that called phalanx."""
+    level = caller_stacklevel()
     for m in messages:
-        warnings.warn(prefix + m, MetricWarning, stacklevel=3)
+        warnings.warn(prefix + m, MetricWarning, stacklevel=level)
 
 
 def metrics(ds: xr.Dataset, t_start: float | None = None, *, window: WindowSpec = None):
