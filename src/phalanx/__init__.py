@@ -39,6 +39,7 @@ __all__ = [
     "RunInterrupted",
     "Scenario",
     "ScenarioError",
+    "ScenarioWarning",
     "Signal",
     "SimulationError",
     "StoreError",
@@ -98,6 +99,7 @@ _LAZY = {  # public name -> (private module, name there); imported on first use
     "RunInterrupted": ("._errors", "RunInterrupted"),
     "Scenario": (".scenario._schema", "Scenario"),
     "ScenarioError": ("._errors", "ScenarioError"),
+    "ScenarioWarning": ("._warnings", "ScenarioWarning"),
     "Signal": ("._signals", "Signal"),
     "SimulationError": ("._errors", "SimulationError"),
     "StoreError": ("._errors", "StoreError"),
@@ -182,6 +184,7 @@ if TYPE_CHECKING:
     )
     from ._signals import Signal
     from ._simulation import build, simulate, solve_chunk
+    from ._warnings import ScenarioWarning
     from .analysis._metrics import MetricWarning, Window, metrics
     from .attack._objective import Trace as AttackTrace
     from .attack._synthesize import AttackSynthesis, synthesize_attack

@@ -563,11 +563,18 @@ def test_unknown_bundled_name_with_hint():
     assert "paper-impulse" in text and "paper-sine" in text  # the bundled list
 
 
-def test_missing_file_without_hint(tmp_path):
+def test_missing_file_says_no_such_file(tmp_path):
     missing = tmp_path / "nope.toml"
-    err = load_error(missing)
-    assert "unknown scenario" in err.render()
-    assert str(missing) in err.render()
+    assert load_error(missing).render() == f"{missing}: no such file"
+    assert (
+        load_error(tmp_path / "gone" / "a.toml")
+        .render()
+        .endswith(f"no such file, and there is no folder {tmp_path / 'gone'}")
+    )
+    assert load_error("paper-sine.toml").render() == (
+        "paper-sine.toml: no such file; a bundled scenario is named without .toml "
+        "(did you mean 'paper-sine'?)"
+    )
 
 
 def test_validate_scenario_uses_the_given_source_name():

@@ -96,6 +96,28 @@ def metric_warnings(shown: tuple[str, ...] | None = None) -> Iterator[None]:
             err_console.print(f"[yellow]warning:[/] {escape(text)}", highlight=False)
 
 
+@contextlib.contextmanager
+def scenario_warnings() -> Iterator[None]:
+    """Print each ScenarioWarning raised inside (a value most likely in another unit) as one
+    "warning: ..." line on stderr, once, as it comes; other warnings pass on unchanged."""
+    from .._warnings import ScenarioWarning
+
+    said: set[str] = set()
+    with warnings.catch_warnings():
+        warnings.simplefilter("always", ScenarioWarning)
+        show_others = warnings.showwarning
+
+        def show(message, category, filename, lineno, file=None, line=None):
+            if not issubclass(category, ScenarioWarning):
+                show_others(message, category, filename, lineno, file, line)
+            elif str(message) not in said:
+                said.add(str(message))
+                err_console.print(f"[yellow]warning:[/] {escape(str(message))}", highlight=False)
+
+        warnings.showwarning = show
+        yield
+
+
 def _metric_names(message: str) -> set[str]:
     """The metrics a MetricWarning names: "rms_e1, max_e1 of robot 3: why", possibly after a
     controller's "secure: "."""
@@ -157,7 +179,7 @@ def reports_errors(command: Callable[P, R]) -> Callable[P, R]:
     def wrapper(*args: P.args, **kwargs: P.kwargs) -> R:
         on_interrupt("")
         try:
-            with signals_as_interrupts():
+            with signals_as_interrupts(), scenario_warnings():
                 result = command(*args, **kwargs)
                 if (signum := received()) is not None:  # Python swallowed it in a callback
                     raise Interrupted(signum)

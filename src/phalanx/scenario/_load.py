@@ -18,6 +18,7 @@ import tomli_w
 
 from .._errors import Problem, ScenarioError
 from ..robots._leader import waypoint_profile
+from ._plausible import warn_implausible
 from ._problems import did_you_mean, problems_from
 from ._schema import Distribution, RobotParamsSpec, Scenario
 
@@ -67,6 +68,11 @@ def resolve_source(name_or_path: str) -> tuple[str, str]:
         raise ScenarioError(str(path), [Problem("", "is not a regular file")])
     if name_or_path in bundled_names():
         return name_or_path, (bundled_dir() / f"{name_or_path}.toml").read_text()
+    if path.suffix == ".toml" or len(path.parts) > 1:  # meant as a file
+        folder = "" if path.parent.is_dir() else f", and there is no folder {path.parent}"
+        named = did_you_mean(path.stem, bundled_names())
+        also = f"; a bundled scenario is named without .toml{named}" if named else ""
+        raise ScenarioError(str(path), [Problem("", f"no such file{folder}{also}")])
     hint = did_you_mean(name_or_path, bundled_names())
     raise ScenarioError(
         name_or_path,
@@ -277,8 +283,9 @@ def with_overrides(data: dict, overrides: Overrides, source: str) -> dict:
         raise ScenarioError(source, [Problem("", str(exc))]) from None
 
 
-def validate_scenario(data: dict, source: str = "<scenario>") -> Scenario:
-    """The Scenario of `data` (the file's tables); `source` names it in errors and is kept."""
+def validate_scenario(data: dict, source: str = "<scenario>", warn: bool = True) -> Scenario:
+    """The Scenario of `data` (the file's tables); `source` names it in errors and is kept.
+    With `warn`, a value most likely in another unit is a ScenarioWarning (_plausible.py)."""
     if nesting_depth(data) > MAX_DEPTH:
         raise ScenarioError(source, [Problem("", TOO_DEEP)])
     text = text_problems(data)
@@ -289,6 +296,8 @@ def validate_scenario(data: dict, source: str = "<scenario>") -> Scenario:
     except pydantic.ValidationError as exc:
         raise ScenarioError(source, problems_from(exc, Scenario)) from None
     scn._source = source
+    if warn:
+        warn_implausible(scn, source)
     return scn
 
 
@@ -310,7 +319,7 @@ def resolve(scenario: Scenario) -> Scenario:
     changed = _resolve_params(scenario, data)
     changed |= _resolve_signals(scenario, data)
     changed |= _resolve_path(scenario, data)
-    return validate_scenario(data, scenario._source) if changed else scenario
+    return validate_scenario(data, scenario._source, warn=False) if changed else scenario
 
 
 def rng_for(seed: int, *labels: int | str) -> np.random.Generator:

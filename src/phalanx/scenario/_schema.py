@@ -36,6 +36,7 @@ from ._hardware import (
 )
 from ._kinds import ControllerTable, PlantTable, SignalTable
 from ._plants import KinematicPlantSpec, TorquePlantSpec
+from ._plausible import meaningless
 from ._problems import ScenarioConsistencyError, problems_from
 from ._types import (
     AbsoluteTolerance,
@@ -532,6 +533,7 @@ class Scenario(Strict):
             *self._leader_start_problems(index=[r.id for r in self.robots]),
             *self._step_size_problems(),
             *self._hardware_problems(parent),
+            *meaningless(self),
         ]
         if problems:
             raise ScenarioConsistencyError(problems)
