@@ -155,6 +155,17 @@ def test_run_help_documents_every_option(runner):
         assert fragment in text, fragment
 
 
+def test_compare_help_names_every_controller_phalanx_ships():
+    from phalanx._registry import controllers
+
+    own = [n for n in controllers.names() if controllers.get(n).origin == "phalanx"]
+    assert "secure-hardened" in own
+    command = typer.main.get_command(app).commands["compare"]
+    text = next(p.help for p in command.params if p.name == "controllers")
+    for kind in own:
+        assert f" {kind}," in text, kind
+
+
 def test_no_arguments_shows_help(runner):
     result = invoke(runner)
     assert "run" in result.output and "validate" in result.output

@@ -63,9 +63,9 @@ def test_metrics_json_and_window(json_run):
     doc = json.loads(proc.stdout)
     assert doc["window"] == "t in [0.1, 0.4] s"
     assert len(doc["metrics"]) == 4
-    assert {row["robot"] for row in doc["extended"]} >= {"1", "mean", "max"} or {
-        row["robot"] for row in doc["extended"]
-    } >= {1, "mean", "max"}
+    ids = [row["robot"] for row in doc["metrics"]]
+    assert ids == [1, 2, 3, 4]  # ints, as in every table of ids
+    assert [row["robot"] for row in doc["extended"]] == [*ids, "mean", "max"]
 
 
 def test_default_window_of_a_short_run_is_its_second_half_said_in_the_title(json_run):

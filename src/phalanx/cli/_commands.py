@@ -437,6 +437,13 @@ def _frame_tables(df, columns, title: str, keys=("robot",)) -> list[Table]:
     return tables
 
 
+def _robot_id(label: object) -> object:
+    """A robot's id as the JSON "metrics" rows give it (an int); a formation row's label
+    ("mean", "max") as it is."""
+    text = str(label)
+    return int(text) if text.lstrip("-").isdigit() else text
+
+
 @command()
 def metrics(
     result: Annotated[Path, typer.Argument(help="A result.nc written by `phalanx run`.")],
@@ -461,7 +468,10 @@ def metrics(
             "status": ds.attrs.get("status"),
             "window": _window_text(table),
             "metrics": _metrics_json(table),
-            "extended": frame_records(df[["robot", *EXTENDED_COLUMNS]]),
+            "extended": [
+                {**row, "robot": _robot_id(row["robot"])}
+                for row in frame_records(df[["robot", *EXTENDED_COLUMNS]])
+            ],
         })  # fmt: skip
         return
     console.print(
@@ -510,9 +520,9 @@ def compare(
     controllers: Annotated[
         str,
         typer.Option(
-            help="Comma-separated controller kinds: secure, dsc-rbfn, kinematic, exact-model, "
-            "sliding-mode, or a kind of your own (phalanx.register_controller, an installed "
-            "plug-in)."
+            help="Comma-separated controller kinds: secure, secure-hardened, dsc-rbfn, "
+            "kinematic, exact-model, sliding-mode, or a kind of your own "
+            "(phalanx.register_controller, an installed plug-in)."
         ),
     ] = "secure,dsc-rbfn,kinematic,exact-model,sliding-mode",
     out: Annotated[Path, typer.Option("--out", "-o", help="Output folder.")] = Path("runs/compare"),
