@@ -9,6 +9,7 @@ the finite difference agree to the difference's accuracy (tests/sim/test_gradien
 from __future__ import annotations
 
 import dataclasses
+import re
 
 import jax
 import jax.numpy as jnp
@@ -122,9 +123,11 @@ def test_the_command_writes_a_replayable_attack(tmp_path):
     value = float(make_objective("rms_e1", 0.1, T)(trace_of_dataset(ds)))
     assert value == pytest.approx(float(history.attrs["value"]), rel=1e-9, abs=0.0)
     # --resume continues the checkpoint: nothing is left to do, the same attack comes out
-    again = runner.invoke(app, [*args, "--resume"])
+    again = runner.invoke(app, [*args[:-1], "--resume"])  # with its progress bars
     assert again.exit_code == 0, again.output
     assert (out / "attack.toml").read_text() == (out / "secure" / "attack.toml").read_text()
+    draws = re.search(r"best of (\d+) draws", (out / "report.md").read_text()).group(1)
+    assert re.search(rf"secure: random search .* {draws}/{draws} ", again.output), again.output
 
 
 @pytest.mark.parametrize(

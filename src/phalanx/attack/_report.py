@@ -54,7 +54,8 @@ def write_figures(folder: Path, st: ControllerStudy, fmt: str = "png") -> list[P
     for ax, channel, sig, own in zip(
         axes[:, 0], reach.channels, s.problem.signals(s.z), own_signals, strict=True
     ):
-        ax.plot(t, np.asarray(jax.vmap(sig)(t)), lw=0.8, label="found")
+        ax.plot(t, inside_reach(t, np.asarray(jax.vmap(sig)(t)), reach), lw=0.8, label="found")
+        ax.axvspan(reach.t_start, reach.t_end, color="C3", alpha=0.06, lw=0)
         if own is not None:
             ax.plot(t, own, lw=0.8, ls="--", color="0.4", label="scenario's attack")
         ax.set_ylabel(channel.label, fontsize=8)
@@ -81,23 +82,36 @@ def write_figures(folder: Path, st: ControllerStudy, fmt: str = "png") -> list[P
     paths.append(_save(fig, folder / f"fig_errors.{fmt}", atomic_path))
     # 3. the objective per iteration and restart
     fig, ax = plt.subplots(figsize=(5.0, 3.0))
-    h = s.history
-    for r in range(h.sizes["restart"]):
+    plot_history(ax, s.history, st.sinusoid.value)
+    ax.set_ylabel(f"{s.objective.name} [{s.objective.unit}]")
+    fig.tight_layout()
+    paths.append(_save(fig, folder / f"fig_history.{fmt}", atomic_path))
+    return paths
+
+
+def inside_reach(t: np.ndarray, values: np.ndarray, reach) -> np.ndarray:
+    """An attack channel's values where the attack acts (t in [t_start, t_end)), NaN elsewhere:
+    drawn so, the curve ends at the window's end instead of dropping to zero there."""
+    return np.where((t >= reach.t_start) & (t < reach.t_end), values, np.nan)
+
+
+def plot_history(ax, history, sinusoid_value: float | None) -> None:
+    """The objective against the iteration (whole numbers on the axis), one line per restart."""
+    from matplotlib.ticker import MaxNLocator
+
+    for r in range(history.sizes["restart"]):
         ax.plot(
-            np.arange(1, h.sizes["iteration"] + 1),
-            h.objective.isel(restart=r),
+            np.arange(1, history.sizes["iteration"] + 1),
+            history.objective.isel(restart=r),
             marker=".",
             lw=0.8,
             label=f"restart {r + 1}",
         )
-    if st.sinusoid.value is not None:
-        ax.axhline(st.sinusoid.value, color="C0", ls="--", lw=0.8, label="best sinusoid")
+    if sinusoid_value is not None:
+        ax.axhline(sinusoid_value, color="C0", ls="--", lw=0.8, label="best sinusoid")
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_xlabel("iteration")
-    ax.set_ylabel(f"{s.objective.name} [{s.objective.unit}]")
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    paths.append(_save(fig, folder / f"fig_history.{fmt}", atomic_path))
-    return paths
 
 
 def _own_channel_values(ds_own, s) -> list[np.ndarray | None]:

@@ -115,8 +115,9 @@ def study(
             synthesis = optimise(problem, options, checkpoint=checkpoint, resume=resume_this,
                                  on_iteration=callback, warm_start=warm)  # fmt: skip
         n_random = random_samples if random_samples is not None else synthesis.evaluations
-        with _count_bar(f"{kind}: random search", n_random + 1, progress) as step:
+        with _count_bar(f"{kind}: random search", n_random, progress) as step:
             random, _ = random_search(problem, n_random, options.seed, on_step=step)
+        with _count_bar(f"{kind}: the scenario's attack", 1, progress) as step:
             own_value, own_ds, _ = problem.replay(problem.original)
             step()
         own = Baseline(
@@ -170,7 +171,7 @@ class _count_bar:
 
         self.bar = RichProgress(
             TextColumn("[bold]{task.description}"),
-            BarColumn(),
+            BarColumn(bar_width=20),
             MofNCompleteColumn(),
             TimeElapsedColumn(),
             console=stderr_console(),

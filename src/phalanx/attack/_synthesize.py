@@ -478,12 +478,12 @@ class iteration_bar:
 
         from .._progress import stderr_console
 
-        self.bar = RichProgress(
+        self.bar = RichProgress(  # the long status last: a narrow terminal cuts only it
             TextColumn("[bold]{task.description}"),
-            BarColumn(),
+            BarColumn(bar_width=20),
             MofNCompleteColumn(),
-            TextColumn("{task.fields[status]}"),
             TimeElapsedColumn(),
+            TextColumn("{task.fields[status]}"),
             console=stderr_console(),
         )
         self.bar.__enter__()
@@ -498,7 +498,7 @@ class iteration_bar:
             self.bar.update(
                 self.task,
                 completed=self.bar.tasks[0].completed + 1,
-                status=f"restart {it.restart + 1}, objective {now} {self.unit}, best {it.best:.5g}",
+                status=f"restart {it.restart + 1}: {now} {self.unit} (best {it.best:.5g})",
             )
 
         return update
