@@ -5,9 +5,11 @@ in a fresh process (float64 scoped to phalanx's calls, a plug-in loaded by entry
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import pytest
 
@@ -149,20 +151,14 @@ def test_solve_chunk_refuses_float32():
     assert "refused:" in out.stdout and "jax.enable_x64" in out.stdout
 
 
-README_SNIPPET = """
-import matplotlib
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
-import phalanx as px
+README = Path(__file__).resolve().parents[2] / "README.md"
 
-scn = px.load_scenario("paper-sine", set={"sim.t_final": 20})   # bundled name or a path
-scn = scn.replace({"controller.k1": 10})   # a validated copy; bad value -> px.ScenarioError
-ds = px.simulate(scn)                      # xarray.Dataset, the same layout as result.nc
-table = px.metrics(ds)                     # pandas DataFrame, one row per follower
-px.save(ds, "run.nc"); ds2 = px.open_result("run.nc")
-fig, ax = plt.subplots(); px.plots.formation_errors(ds, ax=ax)   # every figure function takes ax=
-cmp = px.compare(scn, controllers=["secure", "dsc-rbfn", "my-pd"])   # what `phalanx compare` uses
-"""
+
+def readme_snippet() -> str:
+    """The README's Python example, as the README shows it."""
+    blocks = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
+    return next(b for b in blocks if "px.compare(scn" in b)
+
 
 CHECKS = """
 import numpy as np
@@ -186,11 +182,12 @@ print("snippet ok")
 
 @pytest.mark.slow
 def test_readme_snippet_runs_as_written(tmp_path):
-    """The issue's snippet verbatim, in a fresh process with the example plug-in installed (by
-    its entry-point metadata), then checks on what it produced."""
+    """The README's snippet as the README shows it, in a fresh process with the example plug-in
+    installed (by its entry-point metadata), then checks on what it produced."""
+    env = {**plugin_env(tmp_path), "MPLBACKEND": "Agg"}
     out = subprocess.run(
-        [sys.executable, "-c", README_SNIPPET + CHECKS],
-        capture_output=True, text=True, timeout=900, cwd=tmp_path, env=plugin_env(tmp_path),
+        [sys.executable, "-c", readme_snippet() + CHECKS],
+        capture_output=True, text=True, timeout=900, cwd=tmp_path, env=env,
     )  # fmt: skip
     assert out.returncode == 0, out.stderr[-4000:]
     assert "snippet ok" in out.stdout
