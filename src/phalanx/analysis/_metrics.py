@@ -545,13 +545,18 @@ RUN_METRICS = (
 
 
 def run_metrics(
-    ds: xr.Dataset, names: tuple[str, ...], t_start: float = 10.0, *, window: WindowSpec = None
+    ds: xr.Dataset,
+    names: tuple[str, ...],
+    t_start: float | None = None,
+    *,
+    window: WindowSpec = None,
 ) -> xr.Dataset:
     """The per-follower metrics `names` (any of RUN_METRICS) of one run, each over the window
-    its definition gives: the analysis window `window` (or t >= t_start when window is None,
-    what a sweep's metrics_t_start asks for) for the errors' RMS, max, IAE, ITAE and the
-    chattering metrics; the run up to the window's end for peak_tau, effort, settling times,
-    ultimate bounds and the attack estimates (comparison_table's docstring).
+    its definition gives: the analysis window `window` (or t >= t_start, what a sweep's
+    metrics_t_start asks for; neither: the run's default window) for the errors' RMS, max,
+    IAE, ITAE and the chattering metrics; the run up to the window's end for peak_tau,
+    effort, settling times, ultimate bounds and the attack estimates (comparison_table's
+    docstring).
     comparison_table is computed only if one of its columns is asked for."""
     win = resolve_window(ds, t_start if window is None else None, window)
     table = formation_table(ds, window=win)

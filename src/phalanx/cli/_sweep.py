@@ -270,6 +270,8 @@ def summary_json(s: SweepSummary) -> dict:
         "failures": _records(s.failures),
         "strongest_drivers": _records(s.strongest),
         "driver_notes": s.notes,
+        "window": s.window,
+        "missing_values": s.missing,
         "written": [str(p) for p in s.written],
     }
 
@@ -286,20 +288,36 @@ def _row(table: Table, *cells: object) -> None:
     table.add_row(*(escape(str(c)) for c in cells))
 
 
+def _mean_text(n: int, mean: float) -> str:
+    return "no value" if n == 0 else f"{mean:.5g}"
+
+
+def _ci_text(n: int, low: float, high: float) -> str:
+    """The interval, or why there is none: never a bare nan."""
+    if n == 0:
+        return "-"
+    if n == 1:
+        return "- (one run)"
+    return f"[{low:.5g}, {high:.5g}]"
+
+
 def _print_summary(s: SweepSummary) -> None:
     title = (
         f"{s.name}: {s.n_done}/{s.n_runs} runs; mean and 95 % CI "
-        f"(Student t) over ok runs{'' if s.per_follower else ' of the fleet-mean per run'}"
+        f"(Student t) over ok runs{'' if s.per_follower else ' of the fleet-mean per run'}; "
+        f"windowed metrics over {s.window}"
     )
     numbers = ("follower", "n", "failed", "mean", "95 % CI")
     table = _table(title, ["grid", "follower", "metric [unit]", *numbers[1:]], numbers)
     for r in s.table.itertuples():
         _row(
             table, r.grid, r.follower, r.metric + (f" [{r.unit}]" if r.unit != "1" else ""), r.n,
-            f"{r.failed}/{r.runs} ({100 * r.failure_rate:.1f} %)",
-            f"{r.mean:.5g}", f"[{r.ci95_low:.5g}, {r.ci95_high:.5g}]",
+            f"{r.failed}/{r.runs}" + ("" if r.runs == 0 else f" ({100 * r.failure_rate:.1f} %)"),
+            _mean_text(r.n, r.mean), _ci_text(r.n, r.ci95_low, r.ci95_high),
         )  # fmt: skip
     console.print(table)
+    for line in s.missing:
+        err_console.print(f"[yellow]warning:[/] {escape(line)}", highlight=False)
     if len(s.failures):
         console.print(f"{len(s.failures)} failed run(s), e.g.:", highlight=False)
         for r in s.failures.head(5).itertuples():

@@ -16,6 +16,7 @@ import numpy as np
 import pandas as pd
 import xarray as xr
 
+from ..sweep._summary import metrics_window
 from ._page import figure_json, html_table, json_script, markup, render, with_unit
 from ._run import provenance_html, section
 
@@ -23,7 +24,7 @@ TRACE_BUDGET = 1_000_000  # stored trace values embedded at most (~5 MB as float
 SWEEP_PROVENANCE = (
     ("name", "sweep"), ("description", "description"), ("sweep_source", "sweep file"),
     ("n_runs", "runs"), ("samples", "samples per cell"), ("seed", "seed"), ("paired", "paired"),
-    ("metrics_t_start", "metrics window start [s]"), ("phalanx_version", "phalanx version"),
+    ("metrics_window", "metrics window"), ("phalanx_version", "phalanx version"),
     ("git_commit", "git commit"), ("created", "created (UTC)"),
 )  # fmt: skip
 STATUS_COLOUR = {"ok": None, "failed": "#c62828", "invalid": "#ff8f00"}
@@ -293,8 +294,9 @@ def sweep_report(path: Path, out: Path, source: str) -> Path:
             ],
         )
     )
+    shown = {**attrs, "metrics_window": metrics_window(attrs)}
     sections.append(section("provenance", "Provenance",
-                            html=markup(provenance_html(attrs, SWEEP_PROVENANCE))))  # fmt: skip
+                            html=markup(provenance_html(shown, SWEEP_PROVENANCE))))  # fmt: skip
     done = ds.sizes.get("run", 0)
     failures = []
     if n_failed:

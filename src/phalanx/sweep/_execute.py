@@ -30,7 +30,7 @@ class ChunkJob:
     base_toml: str
     follower_ids: tuple[int, ...]
     metrics: tuple[str, ...]
-    metrics_t_start: float
+    metrics_t_start: float | None  # None: each run's own window
     trace_vars: tuple[str, ...] = ()
     trace_rate: float = 0.0
     trace_t_final: float = 0.0  # the store's trace axis: [0, the longest run of the sweep]

@@ -61,7 +61,8 @@ def replay(path: str | os.PathLike, run: int) -> Replay:
         raise store.StoreError(f"run {run} of {str(path)!r} no longer builds: {exc}") from None
     traj = simulate_part([b], int(attrs["batch_width"]))[0]
     ds = to_dataset(b, traj)
-    table = run_metrics(ds, tuple(attrs["metrics"]), t_start=float(attrs["metrics_t_start"]))
+    t_start = attrs.get("metrics_t_start")  # None: the run's own window
+    table = run_metrics(ds, tuple(attrs["metrics"]), t_start=t_start)
     followers = [int(f) for f in runs.follower.values]
     mismatches = []
     for m in attrs["metrics"]:

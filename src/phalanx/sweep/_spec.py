@@ -108,7 +108,8 @@ class SweepSpec(Strict):
     seed: Annotated[int, Field(ge=0)] = 0
     paired: bool = False
     metrics: list[str] | None = None  # default: metrics.FORMATION_COLUMNS; any of RUN_METRICS
-    metrics_t_start: Annotated[Finite, Field(ge=0)] = 10.0
+    # None: each run's own window, as `phalanx run` takes it (analysis._metrics.default_window)
+    metrics_t_start: Annotated[Finite, Field(ge=0)] | None = None
     traces: Traces | None = None
     full_series: list[Annotated[int, Field(ge=0)]] = []  # noqa: RUF012 (run indices that keep result.nc)
     full_series_failed: bool = False  # also keep result.nc of every failed run
@@ -676,10 +677,14 @@ def _probe_problems(plan: SweepPlan) -> list[Problem]:
     """Every grid value and the first run of each cell must make a valid scenario."""
     problems = []
     probe_runs = sorted({c * plan.spec.samples for c in range(len(plan.cells))})
+    t_start = plan.spec.metrics_t_start
     for run in probe_runs[:64]:
         where = f"run {run} ({plan.cell_label(plan.cell_of(run))})"
         try:
-            run_scenario(plan, run)
+            t_final = run_scenario(plan, run).sim.t_final
+            if t_start is not None and t_start >= t_final:
+                problems.append(Problem("metrics_t_start", _late_window(t_start, t_final, where)))
+                t_start = None  # said once
         except ScenarioError as exc:
             problems += [
                 Problem(where, f"{p.path}: {p.message}" if p.path else p.message)
@@ -688,6 +693,14 @@ def _probe_problems(plan: SweepPlan) -> list[Problem]:
         except ValueError as exc:
             problems.append(Problem(where, str(exc)))
     return problems
+
+
+def _late_window(t_start: float, t_final: float, where: str) -> str:
+    return (
+        f"{t_start:g} s is at or past the end of {where}, at {t_final:g} s (sim.t_final): its "
+        "errors' RMS and max would have no sample; leave metrics_t_start out for each run's own "
+        "window (t >= 10 s in a run of at least 20 s, otherwise its second half)"
+    )
 
 
 def _output_problems(plan: SweepPlan) -> list[Problem]:

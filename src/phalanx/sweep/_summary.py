@@ -471,6 +471,33 @@ class SweepSummary:
     strongest: pd.DataFrame  # those beyond the cell's Bonferroni threshold
     written: list[Path]  # figures and drivers.csv, if a folder was given
     notes: list[str] = field(default_factory=list)  # cells without drivers, and why
+    window: str = ""  # the windowed metrics' window, in words (metrics_window)
+    missing: list[str] = field(default_factory=list)  # metrics some ok runs have no value of
+
+
+def metrics_window(attrs: dict) -> str:
+    """The window of a store's windowed metrics (RMS, max, IAE, ITAE, chattering), in words."""
+    t_start = attrs.get("metrics_t_start")
+    if t_start is None:
+        return "each run's own window (t >= 10 s in a run of at least 20 s, else its second half)"
+    return f"t >= {float(t_start):g} s"
+
+
+def missing_values(ds: xr.Dataset, attrs: dict) -> list[str]:
+    """One line per metric that some completed (ok) runs have no value of, for any follower:
+    how many, and where to see why (a NaN is never shown without a word)."""
+    ok = ds.status.values == "ok"
+    n_ok = int(ok.sum())
+    out = []
+    for m in attrs["metrics"]:
+        lacking = int(np.isnan(ds[m].values[ok]).any(axis=1).sum()) if n_ok else 0
+        if lacking:
+            out.append(
+                f"{m}: {lacking} of {n_ok} completed runs have no value for some follower "
+                f"(window {metrics_window(attrs)}; `phalanx metrics` of a run kept with "
+                "full_series says why)"
+            )
+    return out
 
 
 def summarize_sweep(
@@ -515,6 +542,8 @@ def summarize_sweep(
         strongest=strongest_drivers(influence),
         written=written,
         notes=driver_notes(runs, attrs),
+        window=metrics_window(attrs),
+        missing=missing_values(runs, attrs),
     )
 
 
