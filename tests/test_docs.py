@@ -70,3 +70,26 @@ def test_python_guide_runs_as_written(tmp_path, monkeypatch):
         except Exception as exc:  # name the block that failed
             raise AssertionError(f"docs/python.md, code block {k + 1}: {exc!r}") from exc
     assert os.path.isfile("run.nc") and os.path.isdir("gains.zarr")
+
+
+@pytest.mark.slow
+def test_results_guide_loading_prints_what_it_shows(tmp_path, monkeypatch, capsys):
+    """docs/results.md "Loading": the command it names, then its code block as written (the
+    result's path aside), prints the output the page shows."""
+    from typer.testing import CliRunner
+
+    from phalanx.cli._commands import app
+
+    text = (DOCS / "results.md").read_text()
+    section = text[text.index("## Loading") :]
+    (block,) = _python_blocks(section[: section.index("```text")])
+    shown = section[section.index("```text") + len("```text\n") :].split("```")[0]
+    run = tmp_path / "docs-run"
+    args = ["run", "paper-sine", "--out", str(run), "--set", "sim.t_final=2", "--no-figures", "-q"]
+    assert CliRunner().invoke(app, args).exit_code == 0
+    monkeypatch.chdir(tmp_path)
+    capsys.readouterr()
+    code = compile(block.replace("/tmp/docs-run", str(run)), "docs/results.md Loading", "exec")
+    exec(code, {})
+    printed = [line.rstrip() for line in capsys.readouterr().out.splitlines()]
+    assert printed == shown.splitlines()  # pandas pads the index header with spaces

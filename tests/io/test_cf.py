@@ -51,18 +51,33 @@ def test_one_unit_per_variable():
     assert {"alpha_v", "alpha_w", "alpha_f_v", "alpha_f_w", "e4_v", "e4_w"} <= names
 
 
-def test_cf_xarray_finds_time_and_the_robot_axis(path):
+def test_cf_xarray_finds_the_robot_axis_and_time_is_plain_seconds(path):
+    """Time is stored as seconds since the start of the run (units "s"), not as a CF time axis
+    with a placeholder date: the price is that CF tools do not see a T axis."""
     import cf_xarray  # noqa: F401  (registers the .cf accessor)
 
     plain = xr.open_dataset(path)
-    assert plain.cf.axes["T"] == ["time"]
     assert plain.cf.cf_roles["trajectory_id"] == ["robot"]
-    assert plain.cf["time"].name == "time"
-    # plain xarray decodes the CF reference time; phalanx reads seconds
-    assert np.issubdtype(plain.time.dtype, np.datetime64)
+    assert "T" not in plain.cf.axes
+    assert plain.time.dtype == np.float64 and plain.time.attrs["units"] == "s"
     back = px.open_result(path)
     assert back.time.dtype == np.float64
     assert back.time.attrs["units"] == "s"
+
+
+def test_plain_xarray_without_cftime_opens_the_file_and_selects_by_seconds(path):
+    """As a base install has it (h5netcdf, neither netCDF4 nor cftime): select by seconds."""
+    code = (
+        "import sys; sys.modules['cftime'] = sys.modules['netCDF4'] = None\n"
+        "import xarray as xr\n"
+        f"for engine in (None, 'h5netcdf'):\n"
+        f"    ds = xr.open_dataset({str(path)!r}, engine=engine)\n"
+        f"    late = ds.sel(time=slice({T_FINAL / 2}, None))\n"
+        f"    assert float(late.time[0]) == {T_FINAL / 2} and late.x.dims[0] == 'time'\n"
+        "print('ok')\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.stdout.strip() == "ok", out.stderr
 
 
 def _cf_checker() -> list[str]:

@@ -37,8 +37,8 @@ if TYPE_CHECKING:  # reading a result needs neither JAX nor the engine: imported
 
 CHANNELS = ("linear", "angular")
 CONVENTIONS = "CF-1.8"  # the newest version the CF checker knows; quantization is from CF-1.11
-# CF requires a reference time; the run starts at 0 s, so the date is a placeholder (open_result
-# reads seconds; plain xarray decodes dates unless decode_times=False)
+# Files before 0.2 wrote time as a CF time axis, which needs a reference date: a placeholder
+# that plain xarray decoded into 1970 dates (and could not without cftime); read back as seconds
 TIME_REFERENCE = "s since 1970-01-01 00:00:00"
 LABELS = ("wheel", "channel", "field")  # stored as char arrays: the checker rejects vlen strings
 QUANTIZATION = "quantization_info"  # the CF 8.4 container variable
@@ -137,12 +137,9 @@ def to_dataset(built: BuiltScenario, traj: Trajectory) -> xr.Dataset:
         "featureType": "trajectory",
         "source": f"phalanx {__version__}",
     }
-    time_attrs = {
-        "units": "s",
-        "long_name": "simulation time",
-        "standard_name": "time",
-        "axis": "T",
-    }
+    # plain seconds, not a CF time axis (units "s since DATE", axis "T"): any xarray opens and
+    # selects them as seconds, and the CF checker still finds no error (docs/results.md)
+    time_attrs = {"units": "s", "long_name": "time since the start of the run"}
     coords = {
         "time": ("time", traj.ts, time_attrs),
         "robot": (
@@ -188,9 +185,6 @@ def _compressed(ds: xr.Dataset, significant_bits: int) -> tuple[xr.Dataset, dict
                 "implementation": f"phalanx {__version__} (io/_quantize.py)",
             },
         )
-    if "time" in out.coords:
-        time = out["time"].assign_attrs(units=TIME_REFERENCE, calendar="proleptic_gregorian")
-        out = out.assign_coords(time=time)
     for label in LABELS:
         if label in out.coords:
             encoding[label] = {"dtype": "S1"}
@@ -245,9 +239,10 @@ def load(path: str | os.PathLike) -> xr.Dataset:
     for label in LABELS:  # char arrays read back as objects: the in-memory str dtype
         if label in ds.coords and ds[label].dtype == object:
             ds = ds.assign_coords({label: ds[label].copy(data=ds[label].values.astype(str))})
-    if "time" in ds.coords and ds["time"].attrs.get("units") == TIME_REFERENCE:  # in-memory
+    if "time" in ds.coords and ds["time"].attrs.get("units") == TIME_REFERENCE:  # an older file
         ds["time"].attrs["units"] = "s"
-        ds["time"].attrs.pop("calendar", None)
+        for old_key in ("calendar", "standard_name", "axis"):
+            ds["time"].attrs.pop(old_key, None)
     return ds
 
 
