@@ -157,7 +157,7 @@ def test_a_dask_sweep_stops_quietly_on_a_signal(tmp_path, sig, group, code):
     for delay in (0.3, 0.0):
         if out.exists():
             shutil.rmtree(out)
-        proc = _start(tmp_path, "--workers", "2")
+        proc = _start(tmp_path, "--workers", "1")  # one worker compiles once, not twice
         _after_next_chunk(proc, out, delay)
         stdout, stderr = _stop(proc, sig, group)
         if proc.returncode != 0:

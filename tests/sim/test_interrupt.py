@@ -46,7 +46,17 @@ def test_interrupt_between_chunks_keeps_the_completed_chunks(built):
     assert np.all(traj.ts <= 4.0) and len(traj.ts) == 400
 
 
-def test_a_swallowed_interrupt_still_stops_the_run(built):
+@pytest.fixture
+def python_handles_ctrl_c():
+    """Python's own SIGINT handler for the test, whatever this process inherited: started in
+    the background of a shell without job control, it has SIGINT ignored, and a run then
+    rightly notes nothing (interrupts_noted chains on no handler that ignores the signal)."""
+    inherited = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, inherited)
+
+
+def test_a_swallowed_interrupt_still_stops_the_run(built, python_handles_ctrl_c):
     """SIGINT inside code that ignores exceptions (as JAX's gc callback does) is noted: the run
     stops at the next chunk boundary."""
     calls = []
