@@ -39,6 +39,7 @@ PUBLIC = [
     "RunInterrupted",
     "Scenario",
     "ScenarioError",
+    "ScenarioWarning",
     "Signal",
     "SimulationError",
     "StoreError",
