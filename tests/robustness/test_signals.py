@@ -51,21 +51,24 @@ def _staged(folder: Path, name: str) -> bool:
     return any(folder.glob(f".phalanx-staging-*/{name}"))
 
 
-def _start_and_signal(args, folder: Path, cwd: Path, signum: int, when: str, delay: float):
-    """Start `phalanx *args`, wait until `when` is staged, wait `delay`, send `signum`."""
+def _signal_when(
+    args, cwd: Path, signum: int, ready, delay: float, *, wait: float = 180, poll: float = 0.02
+) -> subprocess.CompletedProcess:
+    """Start `phalanx *args`, wait (at most `wait` s) until `ready(proc)`, wait `delay`, send
+    `signum`; what it printed and its exit code."""
     env = {**os.environ, "COLUMNS": "200", "NO_COLOR": "1"}
     proc = subprocess.Popen(
-        [PHALANX, *args, "-o", str(folder)], cwd=cwd, env=env, text=True,
+        [PHALANX, *args], cwd=cwd, env=env, text=True,
         stdout=subprocess.PIPE, stderr=subprocess.PIPE,
     )  # fmt: skip
     try:
-        deadline = time.monotonic() + 180
-        while not _staged(folder, when):
-            assert proc.poll() is None, ("ended before the signal", proc.communicate())
-            assert time.monotonic() < deadline, "the run never got there"
-            time.sleep(0.02)
+        deadline = time.monotonic() + wait
+        while not ready(proc):
+            assert proc.poll() is None, ("ended before the signal", args, proc.communicate())
+            assert time.monotonic() < deadline, ("the run never got there", args)
+            time.sleep(poll)
         time.sleep(delay)
-        assert proc.poll() is None, ("ended before the signal", proc.communicate())
+        assert proc.poll() is None, ("ended before the signal", delay, proc.communicate())
         proc.send_signal(signum)
         out, err = proc.communicate(timeout=120)
     finally:
@@ -73,6 +76,12 @@ def _start_and_signal(args, folder: Path, cwd: Path, signum: int, when: str, del
             proc.kill()
             proc.communicate()
     return subprocess.CompletedProcess(proc.args, proc.returncode, out, err)
+
+
+def _start_and_signal(args, folder: Path, cwd: Path, signum: int, when: str, delay: float):
+    """Start `phalanx *args`, wait until `when` is staged, wait `delay`, send `signum`."""
+    return _signal_when([*args, "-o", str(folder)], cwd, signum,
+                        lambda proc: _staged(folder, when), delay)  # fmt: skip
 
 
 ANSI = re.compile(r"\x1b\[[0-9;?]*[A-Za-z]")
@@ -239,31 +248,15 @@ def test_ctrl_c_at_any_moment_of_start_up_stops_the_run(tmp_path):
     within the first chunk, with one line and no traceback. The hard case: while JAX loads and
     traces, Python often runs its garbage-collection callback, which swallows a KeyboardInterrupt
     raised inside it; the command used to carry the 400 s run to its end."""
-    env = {**os.environ, "COLUMNS": "200", "NO_COLOR": "1"}
     for library, delay in START_UP:
         folder = tmp_path / f"{library.rsplit('/', 1)[-1]}-{delay}"
-        proc = subprocess.Popen(
-            [PHALANX, *IMPULSE_400, "-o", str(folder)], cwd=tmp_path, env=env, text=True,
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-        )  # fmt: skip
-        try:
-            deadline = time.monotonic() + 120
-            while not _loaded(proc.pid, library):
-                assert proc.poll() is None, ("ended before loading", library, proc.communicate())
-                assert time.monotonic() < deadline, f"{library} never loaded"
-                time.sleep(0.002)
-            time.sleep(delay)
-            assert proc.poll() is None, ("ended before the signal", delay, proc.communicate())
-            proc.send_signal(signal.SIGINT)
-            out, err = proc.communicate(timeout=120)
-        finally:
-            if proc.poll() is None:
-                proc.kill()
-                proc.communicate()
+        proc = _signal_when([*IMPULSE_400, "-o", str(folder)], tmp_path, signal.SIGINT,
+                            lambda p, lib=library: _loaded(p.pid, lib), delay, wait=120,
+                            poll=0.002)  # fmt: skip
+        err = proc.stderr
         moment = f"{delay} s after {library} loaded"
         assert "Exception ignored" not in err, (moment, err)
-        assert_clean(subprocess.CompletedProcess(proc.args, proc.returncode, out, err), 130,
-                     "error: interrupted by Ctrl-C (SIGINT); ")  # fmt: skip
+        assert_clean(proc, 130, "error: interrupted by Ctrl-C (SIGINT); ")
         assert len(err.strip().splitlines()) == 1, (moment, err)
         assert "is complete" not in err, (moment, err)  # it did not run to the end
         if (folder / MANIFEST).exists():  # the samples up to the first chunk's end, marked so

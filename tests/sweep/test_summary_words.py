@@ -11,7 +11,7 @@ import pytest
 import xarray as xr
 from rich.console import Console
 
-from phalanx.cli import _sweep
+from phalanx.cli import _common, _sweep
 from phalanx.sweep._spec import SweepFileError, load_sweep
 from phalanx.sweep._summary import metrics_window, missing_values, summarize_sweep
 
@@ -45,7 +45,7 @@ def _printed(monkeypatch, summary) -> tuple[str, str]:
     out = Console(record=True, width=250, file=io.StringIO())
     err = Console(record=True, width=250, file=io.StringIO())
     monkeypatch.setattr(_sweep, "console", out)
-    monkeypatch.setattr(_sweep, "err_console", err)
+    monkeypatch.setattr(_common, "err_console", err)  # say_warning's console
     _sweep._print_summary(summary)
     return out.export_text(), err.export_text()
 

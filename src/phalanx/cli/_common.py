@@ -74,6 +74,11 @@ def one_line(exc: PhalanxError) -> str:
     return " ".join(" ".join(lines).split())
 
 
+def say_warning(text: str) -> None:
+    """One "warning: TEXT" line on stderr (TEXT printed as it is, never read as markup)."""
+    err_console.print(f"[yellow]warning:[/] {escape(text)}", highlight=False)
+
+
 @contextlib.contextmanager
 def metric_warnings(shown: tuple[str, ...] | None = None) -> Iterator[None]:
     """Print the MetricWarnings raised inside as "warning: ..." lines on stderr (only those
@@ -93,7 +98,7 @@ def metric_warnings(shown: tuple[str, ...] | None = None) -> Iterator[None]:
             continue
         seen.add(text)
         if shown is None or _metric_names(text) & set(shown):
-            err_console.print(f"[yellow]warning:[/] {escape(text)}", highlight=False)
+            say_warning(text)
 
 
 @contextlib.contextmanager
@@ -112,7 +117,7 @@ def scenario_warnings() -> Iterator[None]:
                 show_others(message, category, filename, lineno, file, line)
             elif str(message) not in said:
                 said.add(str(message))
-                err_console.print(f"[yellow]warning:[/] {escape(str(message))}", highlight=False)
+                say_warning(str(message))
 
         warnings.showwarning = show
         yield

@@ -24,7 +24,7 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
-from ._common import console, err_console, fail, reports_errors
+from ._common import console, err_console, fail, reports_errors, say_warning
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -317,7 +317,7 @@ def _print_summary(s: SweepSummary) -> None:
         )  # fmt: skip
     console.print(table)
     for line in s.missing:
-        err_console.print(f"[yellow]warning:[/] {escape(line)}", highlight=False)
+        say_warning(line)
     if len(s.failures):
         console.print(f"{len(s.failures)} failed run(s), e.g.:", highlight=False)
         for r in s.failures.head(5).itertuples():

@@ -37,8 +37,8 @@ if TYPE_CHECKING:  # reading a result needs neither JAX nor the engine: imported
 
 CHANNELS = ("linear", "angular")
 CONVENTIONS = "CF-1.8"  # the newest version the CF checker knows; quantization is from CF-1.11
-# Files before 0.2 wrote time as a CF time axis, which needs a reference date: a placeholder
-# that plain xarray decoded into 1970 dates (and could not without cftime); read back as seconds
+# Older files wrote time as a CF time axis, which needs a reference date: a placeholder that
+# plain xarray decoded into 1970 dates (and could not without cftime); read back as seconds
 TIME_REFERENCE = "s since 1970-01-01 00:00:00"
 LABELS = ("wheel", "channel", "field")  # stored as char arrays: the checker rejects vlen strings
 QUANTIZATION = "quantization_info"  # the CF 8.4 container variable
