@@ -151,7 +151,8 @@ def machine_memory() -> int:
         total = 1 << 60
     for limit_file in ("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory/memory.limit_in_bytes"):
         try:
-            text = open(limit_file).read().strip()
+            with open(limit_file) as f:  # closed at once (no ResourceWarning)
+                text = f.read().strip()
         except OSError:
             continue
         if text.isdigit():
