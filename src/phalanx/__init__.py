@@ -56,6 +56,7 @@ __all__ = [
     "compare",
     "controller_kinds",
     "enable_compilation_cache",
+    "env",
     "load_scenario",
     "load_sweep",
     "metrics",
@@ -122,6 +123,7 @@ _LAZY = {  # public name -> (private module, name there); imported on first use
     "open_result": (".io._results", "open_result"),
     "open_sweep": (".sweep._summary", "open_sweep"),
     "plant_kinds": ("._plugins", "plant_kinds"),
+    "env": (".env", None),
     "plots": (".plots", None),
     "sim": (".sim", None),
     "register_controller": ("._plugins", "register_controller"),
@@ -157,8 +159,22 @@ def __dir__() -> list[str]:
     return sorted(__all__)
 
 
+def _register_with_gymnasium() -> None:
+    """`import gymnasium as gym; import phalanx` registers phalanx's environments, so that
+    gym.make("phalanx/Formation-v0", ...) finds them (Gymnasium 1.x has no plug-in entry
+    points). Without gymnasium loaded this imports nothing (phalanx.env registers them too)."""
+    import sys
+
+    if "gymnasium.envs.registration" in sys.modules:
+        from ._gymnasium import register_envs
+
+        register_envs()
+
+
+_register_with_gymnasium()
+
 if TYPE_CHECKING:
-    from . import plots, sim
+    from . import env, plots, sim
     from ._config import enable_compilation_cache
     from ._errors import (
         AnimationError,

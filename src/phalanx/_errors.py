@@ -75,6 +75,10 @@ class AttackError(PhalanxError):
     or resumed (`phalanx attack --resume` of another problem)."""
 
 
+class EnvError(PhalanxError, ValueError):
+    """An environment (phalanx.env) that cannot be made as asked, or an action it cannot take."""
+
+
 class PluginError(PhalanxError):
     """A controller, plant or signal kind that cannot be registered or loaded."""
 

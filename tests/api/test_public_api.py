@@ -56,6 +56,7 @@ PUBLIC = [
     "compare",
     "controller_kinds",
     "enable_compilation_cache",
+    "env",
     "load_scenario",
     "load_sweep",
     "metrics",
