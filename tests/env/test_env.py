@@ -222,8 +222,15 @@ def test_spaces_follow_the_motor_limit_and_the_documented_layout():
 
 @pytest.mark.slow
 def test_the_docs_example_runs():
+    """Every code block of docs/env.md, in order, in one namespace (registration, spaces,
+    rendering and the multi-agent env included)."""
     blocks = re.findall(r"```python\n(.*?)```", DOCS.read_text(), flags=re.S)
-    assert blocks
+    assert len(blocks) >= 6
     namespace: dict = {"__name__": "__docs__"}
-    for block in blocks:
-        exec(compile(block, str(DOCS), "exec"), namespace)
+    for k, block in enumerate(blocks):
+        try:
+            exec(compile(block, f"docs/env.md block {k + 1}", "exec"), namespace)
+        except Exception as exc:  # name the block that failed
+            raise AssertionError(f"docs/env.md, code block {k + 1}: {exc!r}") from exc
+    assert namespace["frame"].shape == (480, 480, 3)
+    assert sorted(namespace["rewards"]) == ["follower_1", "follower_2", "follower_3", "follower_4"]
