@@ -153,3 +153,24 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, extra, fragment):
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: "), result.stderr
     assert fragment in lines[0]
+
+
+def test_warm_start_sinusoid_starts_the_first_restart_at_the_best_sinusoid(problem):
+    from phalanx.attack._baselines import best_sinusoid, warm_start_from
+
+    sinusoid = best_sinusoid(problem)  # the grid `phalanx attack` searches: 12 x 4
+    assert sinusoid.value is not None
+    z = warm_start_from(problem, sinusoid)
+    scn = px.load_scenario("paper-sine", set=OVERRIDES)
+    kwargs = dict(objective_window=(0.1, T), knot_spacing=0.1, iterations=1, restarts=2)
+    found = px.synthesize_attack(scn, warm_start="sinusoid", **kwargs)
+    loss = float(problem.loss_and_grad(jnp.asarray(z))[0])
+    first = found.history.objective.values[:, 0]
+    assert first[0] == pytest.approx(-loss, rel=1e-12)  # restart 0 began at the fitted sinusoid
+    assert first[1] != pytest.approx(first[0], rel=1e-6)  # restart 1 at random
+    given = px.synthesize_attack(scn, warm_start=z, **kwargs)
+    assert given.history.objective.values[0, 0] == first[0]
+    with pytest.raises(px.AttackError, match="shape"):
+        px.synthesize_attack(scn, warm_start=np.zeros(3), **kwargs)
+    with pytest.raises(px.AttackError, match="unknown 'cosine'"):
+        px.synthesize_attack(scn, warm_start="cosine", **kwargs)

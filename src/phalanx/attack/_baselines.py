@@ -106,6 +106,17 @@ def best_sinusoid(
     )
 
 
+def warm_start_from(problem: AttackProblem, sinusoid: Baseline) -> np.ndarray | None:
+    """The z of the spline basis closest to the best sinusoid (None: another basis, or the
+    sinusoid broke the formation, which no search can better)."""
+    from ._basis import SplineBasis
+
+    if not isinstance(problem.basis, SplineBasis) or sinusoid.value is None:
+        return None
+    signals = sinusoid_signals(problem, sinusoid.frequency, sinusoid.phase)
+    return problem.basis.fit(signals, problem.reach, problem.budget)
+
+
 def random_search(
     problem: AttackProblem,
     samples: int,

@@ -26,6 +26,7 @@ from ._budget import Budget
 from ._objective import Objective, Trace, trace_of_dataset
 from ._reach import Reach
 from ._rollout import GradientOptions, Rollout, RunStatus
+from ._sampled_rollout import SampledRollout
 
 
 def with_controller(scn: Scenario, kind: str) -> Scenario:
@@ -64,6 +65,17 @@ class SignalMaker:
         return self.basis.signals(z, self.reach, self.budget)
 
 
+@dataclasses.dataclass(frozen=True)
+class Loss:
+    """-sense x objective, what the optimiser minimises; hashable by value (a static argument
+    of the sampled loop's compiled gradient)."""
+
+    objective: Objective
+
+    def __call__(self, trace: Trace) -> Array:
+        return -self.objective.sense * self.objective(trace)
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class AttackProblem:
     original: Scenario  # the scenario as given (resolved), its own attacks
@@ -73,8 +85,8 @@ class AttackProblem:
     budget: Budget
     basis: Basis
     objective: Objective
-    rollout: Rollout  # differentiated settings (checkpoints)
-    forward: Rollout  # the scenario's own settings
+    rollout: Rollout | SampledRollout  # differentiated settings (checkpoints)
+    forward: Rollout | SampledRollout  # the scenario's own settings
 
     @classmethod
     def create(
@@ -92,19 +104,20 @@ class AttackProblem:
         original = scn.resolved()
         base = with_attack_tables(original, reach, [basis.table(s) for s in signals])
         built = build(base)
-        stepped = sorted({type(g.plant).__name__ for g in built.loop.plants
-                          if type(g.plant).stepping != "rates"})  # fmt: skip
-        if stepped:  # the gradient runs through diffrax's adjoint of the plants' rates
+        host = sorted({type(g.plant).__name__ for g in built.loop.plants
+                       if type(g.plant).stepping == "host"})  # fmt: skip
+        if host:  # the gradient runs through JAX; a host body is stepped outside it
             raise AttackError(
                 f"{scn.name}: the attack synthesis differentiates the closed loop, and "
-                f"{', '.join(stepped)} is stepped outside diffrax (no gradient): synthesize on "
-                "the analytic body (--set plant.kind=torque) and replay the written attack.toml "
-                "on this scenario with phalanx run"
+                f"{', '.join(host)} is stepped on the host, outside JAX (no gradient): "
+                "synthesize on the analytic body (--set plant.kind=torque) and replay the "
+                "written attack.toml on this scenario with phalanx run"
             )
         objective = objective_fn(built)
         custom = objective.name == "custom"
-        rollout = Rollout(built, reach, gradient, full_trace=custom)
-        forward = Rollout(built, reach, None, full_trace=custom)
+        engine = SampledRollout if built.hardware is not None else Rollout
+        rollout = engine(built, reach, gradient, full_trace=custom)
+        forward = engine(built, reach, None, full_trace=custom)
         return cls(original, base, built, reach, budget, basis, objective, rollout, forward)
 
     @property
@@ -129,11 +142,7 @@ class AttackProblem:
     def loss_and_grad(self, z: Array) -> tuple[Array, Array, RunStatus, Trace]:
         """(-sense x objective: what the optimiser minimises, its gradient in z, how the run
         ended, the trace)."""
-        sense = self.objective.sense
-        value, grad, status, trace = self.rollout.value_and_grad(
-            jnp.asarray(z), self.make_signals, lambda tr: -sense * self.objective(tr)
-        )
-        return value, grad, status, trace
+        return self.rollout.value_and_grad(jnp.asarray(z), self.make_signals, Loss(self.objective))
 
     def evaluate_signals(self, signals: tuple[Signal, ...]) -> tuple[float, RunStatus, Trace]:
         """The objective of any signals on the reach's channels (forward only)."""
@@ -171,6 +180,7 @@ class AttackProblem:
                     k: v for k, v in dataclasses.asdict(self.objective).items() if k != "fn"
                 },
                 "options": options,
+                **({} if self.rollout.horizon is None else {"horizon": self.rollout.horizon}),
             },
             sort_keys=True,
             default=str,

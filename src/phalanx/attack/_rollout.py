@@ -14,6 +14,7 @@ differentiated one at a time (`Rollout.value_and_grad`), so the memory is one ch
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable
 from typing import NamedTuple
 
@@ -23,10 +24,11 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
+from .._errors import AttackError
 from .._signals import Signal
 from ..network._attacks import FIELDS, LinkAttack, NetworkAttacks
 from ..scenario._build import BuiltScenario
-from ..sim._closed_loop import ClosedLoop, FleetState
+from ..sim._closed_loop import ClosedLoop, FleetState, restarted_controllers
 from ..sim._simulate import padded_times, plan_chunks, sample_times, solve_body, solve_chunk_saving
 from ._objective import Trace
 from ._reach import Reach
@@ -37,6 +39,17 @@ class GradientOptions:
     segment: float = 2.0  # [s] chunk length of the differentiated solve
     checkpoints: int = 256  # solver states kept per chunk
     max_steps: int = 8192  # per chunk (beyond `checkpoints` steps are recomputed, not lost)
+    memory: float = 2e9  # [bytes] at most, the sampled loop's residuals (else recomputed)
+    horizon: float | None = None  # [s] truncated backpropagation (None: the exact gradient)
+
+    def __post_init__(self):
+        if self.horizon is not None and not (
+            isinstance(self.horizon, int | float) and 0.0 < self.horizon < math.inf
+        ):
+            raise AttackError(
+                f"horizon = {self.horizon!r}: expected a positive time [s] (the span of "
+                "truncated backpropagation)"
+            )
 
 
 def errors_only(loop: ClosedLoop, t: Array, y: FleetState):
@@ -97,6 +110,7 @@ class Rollout:
         self.save = errors_torques_attacks if full_trace else errors_only
         self.owner = channel_entries(built, reach)
         self.settings = built.settings
+        self.horizon = None if options is None else options.horizon
         if options is not None:
             self.settings = dataclasses.replace(
                 built.settings,
@@ -129,7 +143,7 @@ class Rollout:
     def _forward(self, loop):
         """Every chunk once: (the records' pieces, the state at each chunk's start, status)."""
         chunks, width = self._chunks(loop)
-        y, starts, pieces, status = self.built.y0, [], [], []
+        y, starts, pieces, status = attacked_start(self.built, loop), [], [], []
         for c in chunks:
             starts.append(y)
             out = self._solve(loop, y, c, width)
@@ -153,7 +167,9 @@ class Rollout:
         forward sweep keeps each chunk's initial state, then the chunks are differentiated in
         reverse, each recomputed under jax.vjp and its residuals freed before the next. The
         memory is one chunk's (checkpoints x the solver state), not the run's; the cost is one
-        forward sweep more than differentiating the whole chain at once."""
+        forward sweep more than differentiating the whole chain at once. With
+        `GradientOptions.horizon`, no cotangent crosses into an earlier span of `horizon`
+        seconds (the spans' starts are the first chunk boundaries at or after each multiple)."""
         loop_of = lambda z: self.loop_with(make_signals(z))  # noqa: E731
         pieces, starts, status = self._forward(loop_of(z))
         value, pullback = jax.vjp(lambda p: objective(self._trace(p)), pieces)
@@ -161,8 +177,15 @@ class Rollout:
         chunks, width = self._chunks(loop_of(z))
         dz = jnp.zeros_like(z)
         dy = jax.tree.map(jnp.zeros_like, starts[0])
+        horizon = self.horizon
         for k in reversed(range(len(chunks))):
             c = chunks[k]
+            if (
+                horizon is not None
+                and k + 1 < len(chunks)
+                and (math.floor(chunks[k + 1].t0 / horizon) != math.floor(c.t0 / horizon))
+            ):  # truncated backpropagation: no cotangent into an earlier span
+                dy = jax.tree.map(jnp.zeros_like, dy)
             pad = width - len(c.samples)  # the padding samples get no cotangent
             d_record = tuple(jnp.pad(d, [(0, pad)] + [(0, 0)] * (d.ndim - 1)) for d in d_pieces[k])
             dz_k, dy = _chunk_pullback(
@@ -171,7 +194,31 @@ class Rollout:
                 self.built.guards, self.save, tuple(self.owner), make_signals,
             )  # fmt: skip
             dz = dz + dz_k
+        if self.built.initial_velocities is not None:  # the initial state reads attack(0)
+            dz = dz + _start_pullback(self.built.loop, z, self.built.y0,
+                                      self.built.initial_velocities, dy, tuple(self.owner),
+                                      make_signals)  # fmt: skip
         return value, dz, status, self._trace(pieces)
+
+
+def attacked_start(built: BuiltScenario, loop: ClosedLoop) -> FleetState:
+    """The initial state of a run of `loop` (the built loop with other attack signals): the
+    controllers start from what they receive at t = 0, attack included, as `build` of that
+    attack's scenario starts them."""
+    if built.initial_velocities is None:
+        return built.y0
+    return restarted_controllers(loop, built.y0, built.initial_velocities)
+
+
+@eqx.filter_jit
+def _start_pullback(loop, z, y0, velocities, dy, owner, make_signals):
+    """The cotangent of z from that of the initial state (through attack(0))."""
+
+    def start(z):
+        return restarted_controllers(with_signals(loop, owner, make_signals(z)), y0, velocities)
+
+    _, vjp = jax.vjp(start, z)
+    return vjp(dy)[0]
 
 
 def with_signals(loop, owner: tuple[int, ...], signals: tuple[Signal, ...]):

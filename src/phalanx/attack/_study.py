@@ -17,8 +17,7 @@ import pandas as pd
 import xarray as xr
 
 from .._config import float64
-from ._baselines import Baseline, best_sinusoid, random_search, sinusoid_signals
-from ._basis import SplineBasis
+from ._baselines import Baseline, best_sinusoid, random_search, warm_start_from
 from ._problem import AttackProblem
 from ._synthesize import AttackSynthesis, Iteration, OptimiserOptions, iteration_bar, optimise
 
@@ -104,12 +103,7 @@ def study(
         with _count_bar(f"{kind}: sinusoid grid", sine_frequencies * sine_phases,
                         progress) as step:  # fmt: skip
             sinusoid = best_sinusoid(problem, sine_frequencies, sine_phases, on_step=step)
-        warm = None
-        if warm_start and isinstance(problem.basis, SplineBasis) and sinusoid.value is not None:
-            warm = problem.basis.fit(
-                sinusoid_signals(problem, *_frequency_phase(sinusoid)), problem.reach,
-                problem.budget,
-            )  # fmt: skip
+        warm = warm_start_from(problem, sinusoid) if warm_start else None
         with iteration_bar(problem, options, progress) as bar:
             callback = bar if on_iteration is None else (lambda it, k=kind: on_iteration(k, it))
             synthesis = optimise(problem, options, checkpoint=checkpoint, resume=resume_this,

@@ -119,8 +119,11 @@ def setup_problem(
     f_max: float | None = None,
     objective_options: dict | None = None,
     gradient: GradientOptions = DEFAULT_GRADIENT,
+    horizon: float | None = None,
 ) -> AttackProblem:
     """The problem of `synthesize_attack` (its arguments are documented there)."""
+    if horizon is not None:
+        gradient = dataclasses.replace(gradient, horizon=horizon)
     from ..scenario._load import load_scenario
 
     scn = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
@@ -410,6 +413,8 @@ def synthesize_attack(
     checkpoint: str | os.PathLike | None = None,
     resume: bool = False,
     progress: bool | Callable[[Iteration], None] = False,
+    warm_start: str | np.ndarray | None = None,
+    horizon: float | None = None,
     gradient: GradientOptions = DEFAULT_GRADIENT,
 ) -> AttackSynthesis:
     """The attack, within the attacker's reach and budget, that does the most damage by
@@ -431,6 +436,15 @@ def synthesize_attack(
       (harmonics of the window up to `f_max` or `band`).
     - `checkpoint`: a NetCDF file written after every iteration; `resume=True` continues it.
     - `progress`: True draws a bar (objective per iteration); a function gets each Iteration.
+    - `warm_start`: "sinusoid" starts the first restart from the best sinusoid of the grid
+      `phalanx attack` searches (12 frequencies x 4 phases, spline basis; the others start at
+      random, and so does the first if that sinusoid breaks the formation), or the z to start
+      it from (shape (channels, parameters)); None: every restart at random.
+    - `horizon`: truncated backpropagation [s]: no gradient crosses a span of this length (for
+      a chaotic loop, whose exact gradient grows without bound; docs/attacks.md). None: exact.
+
+    A scenario with `sim.control_rate` is attacked on its own digital loop: the gradient, the
+    sinusoid grid and the replay all run the sampled-data engine.
 
     Returns an AttackSynthesis: the found attack as a complete scenario, its objective replayed
     as `phalanx run` replays the scenario, and the optimisation history."""
@@ -450,16 +464,37 @@ def synthesize_attack(
         f_max=f_max,
         objective_options=objective_options,
         gradient=gradient,
+        horizon=horizon,
     )
     options = OptimiserOptions(iterations, restarts, learning_rate, init_scale, seed)
+    z0 = _warm_start(problem, warm_start)
     if callable(progress):
-        return optimise(
-            problem, options, checkpoint=checkpoint, resume=resume, on_iteration=progress
-        )
+        return optimise(problem, options, checkpoint=checkpoint, resume=resume,
+                        on_iteration=progress, warm_start=z0)  # fmt: skip
     with iteration_bar(problem, options, bool(progress)) as on_iteration:
-        return optimise(
-            problem, options, checkpoint=checkpoint, resume=resume, on_iteration=on_iteration
+        return optimise(problem, options, checkpoint=checkpoint, resume=resume,
+                        on_iteration=on_iteration, warm_start=z0)  # fmt: skip
+
+
+def _warm_start(problem: AttackProblem, warm_start: str | np.ndarray | None) -> np.ndarray | None:
+    """The first restart's z of `synthesize_attack(warm_start=...)`."""
+    if warm_start is None:
+        return None
+    if isinstance(warm_start, str):
+        if warm_start != "sinusoid":
+            raise AttackError(f"warm_start: unknown {warm_start!r}; 'sinusoid', an array or None")
+        if not isinstance(problem.basis, SplineBasis):
+            raise AttackError("warm_start='sinusoid' needs the spline basis (basis='spline')")
+        from ._baselines import best_sinusoid, warm_start_from
+
+        return warm_start_from(problem, best_sinusoid(problem))
+    z = np.asarray(warm_start, dtype=float)
+    if z.shape != problem.shape or not np.all(np.isfinite(z)):
+        raise AttackError(
+            f"warm_start: expected finite numbers of shape {problem.shape} (channels, "
+            f"parameters), got shape {z.shape}"
         )
+    return z
 
 
 class iteration_bar:

@@ -101,6 +101,13 @@ def attack(
             "basis); the others start at random."
         ),
     ] = True,
+    horizon: Annotated[
+        float | None,
+        typer.Option(
+            help="Truncated backpropagation [s]: no gradient crosses a span this long (for a "
+            "chaotic loop, docs/attacks.md). Default: the exact gradient."
+        ),
+    ] = None,
     resume: Annotated[
         bool, typer.Option("--resume", help="Continue from OUT/KIND/checkpoint.nc.")
     ] = False,
@@ -145,6 +152,7 @@ def attack(
         objective_options=objective_options,
         window=attack_window,
         objective_window=score_window,
+        horizon=horizon,
     )
     setup(kinds[0])  # a bad reach, budget or objective fails before anything runs
     out = writable_dir(out)

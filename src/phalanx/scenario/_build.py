@@ -14,6 +14,7 @@ from typing import NamedTuple, TypeVar
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax import Array
 
 from .. import _registry
 from .._disturbances import WHEELS, Disturbances, WheelDisturbance
@@ -53,6 +54,7 @@ class BuiltScenario:
     guards: Guards
     hardware: Hardware | None = None  # sampled-data control (sim.control_rate); None: continuous
     sampled: SampledSettings | None = None
+    initial_velocities: Array | None = None  # (N, 2) every robot's (v, omega) at t = 0
 
     @property
     def follower_ids(self) -> tuple[int, ...]:
@@ -261,11 +263,12 @@ def _build(scn: Scenario) -> BuiltScenario:
         controllers=_controller_groups(scn, robots),
         actuators=actuators_of(scn, [fleet.ids[k] for k in fleet.followers]),
     )
+    velocities = _f64([r.velocity for r in robots])
     y0 = initial_fleet_state(
         loop,
         leader_pose=_f64(scn.robots[fleet.root].pose),
         poses=_f64([r.pose for r in robots]),
-        velocities=_f64([r.velocity for r in robots]),
+        velocities=velocities,
     )
     sim = scn.sim
     return BuiltScenario(
@@ -286,6 +289,7 @@ def _build(scn: Scenario) -> BuiltScenario:
             plant_step=sim.plant_step,
             plant_solver=sim.plant_solver, exact_filters=sim.controller_update == "exact-filter",
         ),
+        initial_velocities=velocities,
     )  # fmt: skip
 
 

@@ -376,3 +376,13 @@ def initial_fleet_state(loop: ClosedLoop, leader_pose: Array, poses: Array, velo
     y = FleetState(leader_pose=leader_pose, plants=plants, ctrl=())
     motors = None if loop.actuators is None else loop.actuators.initial_state(len(loop.followers))
     return FleetState(leader_pose, plants, loop.initial_controller_state(y, velocities), motors)
+
+
+def restarted_controllers(loop: ClosedLoop, y0: FleetState, velocities: Array) -> FleetState:
+    """`y0` with every controller initialised anew under `loop`: a controller's initial state
+    reads what its leader transmits at t = 0 (alpha_f(0) = alpha(0) from the received
+    velocities), so another attack there gives another initial state (attack/ swaps a loop's
+    attack signals after the build)."""
+    bare = FleetState(leader_pose=y0.leader_pose, plants=y0.plants, ctrl=())
+    ctrl = loop.initial_controller_state(bare, velocities)
+    return FleetState(y0.leader_pose, y0.plants, ctrl, y0.motors)
