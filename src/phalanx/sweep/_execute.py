@@ -1,5 +1,7 @@
 """Run one chunk of a sweep (one dask task): build each run's scenario, batch runs that share a
-structure, simulate with `sim.batch.simulate_batch`, reduce to metrics and decimated traces.
+structure, simulate with `sim._batch.simulate_batch` (the continuous engine) or
+`sim._sampled_batch.simulate_sampled_batch` (sampled-data runs; a body stepped on the host, such
+as MuJoCo's, runs alone), reduce to metrics and decimated traces.
 
 Everything here is a pure function of its arguments (the resolved base scenario, the runs'
 overrides, what to keep), so a chunk gives the same bits on any worker, in any order.
@@ -37,6 +39,7 @@ class ChunkJob:
     full_series: frozenset[int] = field(default_factory=frozenset)
     full_series_failed: bool = False
     batch_width: int = 1
+    sampled_batch_width: int = 1  # lanes of a batch of sampled-data runs (SweepPlan.sampled_width)
     plugins: tuple = ()  # (registry, kind, implementation, options, build) registered here
 
 
@@ -159,29 +162,51 @@ def _build_runs(job: ChunkJob, kept: _Collected) -> dict[int, BuiltScenario]:
     return builts
 
 
-def _batches(builts: dict[int, BuiltScenario], width: int) -> list[list[int]]:
-    """Runs of one structure (one compiled program) in batches of `width` lanes."""
+def _batches(builts: dict[int, BuiltScenario], width: int, sampled_width: int = 1
+             ) -> list[list[int]]:  # fmt: skip
+    """Runs of one structure (one compiled program) in batches of `width` lanes (sampled-data
+    runs: `sampled_width`); a run with a body stepped on the host (MuJoCo) alone."""
     from ..sim._batch import structure_key
+    from ..sim._sampled_batch import batchable_sampled, sampled_structure_key
 
     groups: dict[str, list[int]] = {}
     for k, b in builts.items():
-        if b.sampled is not None:  # the sampled-data engine runs one scenario at a time
-            groups[f"sampled {k}"] = [k]
-            continue
-        key = structure_key(b.loop, b.y0, b.t_final, b.sample_rate, b.settings, b.guards)
+        if b.sampled is not None:
+            assert b.hardware is not None  # a sampled run has its hardware
+            if not batchable_sampled(b.loop):  # its worlds step one state at a time
+                groups[f"host {k}"] = [k]
+                continue
+            key = "sampled " + sampled_structure_key(
+                b.loop, b.hardware, b.y0, b.t_final, b.sample_rate, b.sampled, b.guards
+            )
+        else:
+            key = structure_key(b.loop, b.y0, b.t_final, b.sample_rate, b.settings, b.guards)
         groups.setdefault(key, []).append(k)
-    return [m[j : j + width] for m in groups.values() for j in range(0, len(m), width)]
+    out = []
+    for key, members in groups.items():
+        w = sampled_width if key.startswith("sampled ") else width
+        out += [members[j : j + w] for j in range(0, len(members), w)]
+    return out
 
 
-def simulate_part(part: list[BuiltScenario], width: int) -> list:
+def simulate_part(part: list[BuiltScenario], width: int, sampled_width: int = 1) -> list:
     """The trajectories of runs of one batch (`_batches`): vmapped lanes of the continuous
-    engine, or one sampled-data run."""
+    engine (`width` lanes), vmapped lanes of the sampled-data engine (`sampled_width`), or one
+    sampled-data run whose bodies step on the host."""
     from .._simulation import run_trajectory
     from ..sim._batch import simulate_batch
+    from ..sim._sampled_batch import batchable_sampled, simulate_sampled_batch
 
-    if part[0].sampled is not None:
-        return [run_trajectory(b) for b in part]
     b0 = part[0]
+    if b0.sampled is not None:
+        assert b0.hardware is not None  # a sampled run has its hardware
+        if not batchable_sampled(b0.loop):
+            return [run_trajectory(b) for b in part]
+        hws = [b.hardware for b in part if b.hardware is not None]
+        return simulate_sampled_batch(
+            [b.loop for b in part], hws, [b.y0 for b in part], b0.t_final, b0.sample_rate,
+            b0.sampled, [b.guards for b in part], width=sampled_width,
+        )  # fmt: skip
     return simulate_batch(
         [b.loop for b in part], [b.y0 for b in part], b0.t_final, b0.sample_rate, b0.settings,
         b0.guards, width=width,
@@ -198,9 +223,11 @@ def run_chunk(job: ChunkJob) -> ChunkResult:
     kept = _Collected.empty(job)
     builts = _build_runs(job, kept)
     kept.start_traces()
-    for part in _batches(builts, job.batch_width):
+    for part in _batches(builts, job.batch_width, job.sampled_batch_width):
         try:
-            trajs = simulate_part([builts[k] for k in part], job.batch_width)
+            trajs = simulate_part(
+                [builts[k] for k in part], job.batch_width, job.sampled_batch_width
+            )
         except Exception as exc:  # an engine error must not stop the sweep
             if received() is not None:  # a signal that surfaced as another error (in a
                 raise KeyboardInterrupt from exc  # compile): stop, never store it as data

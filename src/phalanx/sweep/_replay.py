@@ -1,6 +1,7 @@
 """Replay one run of a sweep store: its scenario is the stored resolved base plus the run's
-stored overrides; it is simulated on the same code path as in the sweep (`simulate_batch`
-with the store's batch width, padded), so its metrics equal the stored ones bit for bit."""
+stored overrides; it is simulated on the same code path as in the sweep (`simulate_batch`, or
+`simulate_sampled_batch` for a sampled-data run, with the store's batch width, padded), so its
+metrics equal the stored ones bit for bit."""
 
 from __future__ import annotations
 
@@ -59,7 +60,9 @@ def replay(path: str | os.PathLike, run: int) -> Replay:
         b = build(scn)
     except ValueError as exc:  # the sweep stored it as valid: this phalanx builds otherwise
         raise store.StoreError(f"run {run} of {str(path)!r} no longer builds: {exc}") from None
-    traj = simulate_part([b], int(attrs["batch_width"]))[0]
+    # a store written before sampled runs were batched ran each alone: width 1
+    sampled_width = int(attrs.get("sampled_batch_width", 1))
+    traj = simulate_part([b], int(attrs["batch_width"]), sampled_width)[0]
     ds = to_dataset(b, traj)
     t_start = attrs.get("metrics_t_start")  # None: the run's own window
     table = run_metrics(ds, tuple(attrs["metrics"]), t_start=t_start)

@@ -95,6 +95,7 @@ def store_attrs(plan: SweepPlan, follower_ids, metrics) -> dict:
         "n_runs": plan.n_runs,
         "chunk_size": spec.chunk_size,
         "batch_width": spec.batch_width,
+        "sampled_batch_width": plan.sampled_width,
         "grid_keys": list(plan.grid_keys),
         "grid_dims": list(plan.grid_dims),
         "cell_labels": [plan.cell_label(c) for c in range(len(plan.cells))],
@@ -180,6 +181,7 @@ def jobs_for(plan: SweepPlan, chunks, follower_ids, metrics) -> list[ChunkJob]:
                 full_series=frozenset(spec.full_series),
                 full_series_failed=spec.full_series_failed,
                 batch_width=spec.batch_width,
+                sampled_batch_width=plan.sampled_width,
                 plugins=plugins,
             )
         )

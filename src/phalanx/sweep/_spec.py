@@ -115,9 +115,15 @@ class SweepSpec(Strict):
     full_series_failed: bool = False  # also keep result.nc of every failed run
     chunk_size: Annotated[int, Field(ge=1)] = 8  # runs per dask task and per store chunk
     batch_width: Annotated[int, Field(ge=1)] = 1  # vmap lanes (results depend on it: fixed)
+    # vmap lanes of the sampled-data engine (sim.control_rate); None: as many runs as a chunk
+    # holds, at most SAMPLED_WIDTH_CAP (SweepPlan.sampled_width; results depend on it: fixed)
+    sampled_batch_width: Annotated[int, Field(ge=1)] | None = None
 
 
 # ----------------------------------------------------------------- the plan
+SAMPLED_WIDTH_CAP = 16  # default lanes of a sampled-data batch at most (docs/sweeps.md)
+
+
 @dataclass(frozen=True)
 class RandomKey:
     key: str  # expanded (no [*])
@@ -141,6 +147,17 @@ class SweepPlan:
     @property
     def n_runs(self) -> int:
         return len(self.cells) * self.spec.samples
+
+    @property
+    def sampled_width(self) -> int:
+        """The vmap lanes of a batch of sampled-data runs: the file's `sampled_batch_width`, or
+        the most runs a chunk holds (chunk_size, or samples if fewer), at most
+        SAMPLED_WIDTH_CAP. Fixed by the plan, so every batch of the sweep (and a replay) runs
+        the same compiled program."""
+        spec = self.spec
+        if spec.sampled_batch_width is not None:
+            return spec.sampled_batch_width
+        return min(spec.chunk_size, spec.samples, SAMPLED_WIDTH_CAP)
 
     @property
     def grid_shape(self) -> tuple[int, ...]:
@@ -383,8 +400,9 @@ def _overlaps(grid_key: str, grid_values: list, random_key: str) -> bool:
 # ----------------------------------------------------------------- reading and checking
 # A sweep file names its base scenario; a scenario file has robots, a leader and a formation.
 SWEEP_KEYS = frozenset(
-    {"base", "grid", "random", "samples", "paired", "chunk_size", "batch_width", "traces",
-     "full_series", "full_series_failed", "metrics", "metrics_t_start"}
+    {"base", "grid", "random", "samples", "paired", "chunk_size", "batch_width",
+     "sampled_batch_width", "traces", "full_series", "full_series_failed", "metrics",
+     "metrics_t_start"}
 )  # fmt: skip
 SCENARIO_KEYS = frozenset({"robots", "leader", "formation"})
 
