@@ -84,7 +84,7 @@ def _full(store_path, run: int):
 
 @pytest.mark.slow
 def test_sampled_draws_run_as_one_batch_and_replay_bit_for_bit(tmp_path):
-    out = _sweep(tmp_path, "batched")
+    out = _sweep(tmp_path, "batched", width="sampled_batch_width = 3")
     assert store.read_attrs(out)["sampled_batch_width"] == 3
     runs = store.open_runs(out)
     assert sorted(set(runs.status.values)) == ["failed", "ok"]  # a lane failed, others did not
@@ -105,7 +105,7 @@ def test_sampled_draws_run_as_one_batch_and_replay_bit_for_bit(tmp_path):
 
 @pytest.mark.slow
 def test_sampled_width_one_is_simulate_bit_for_bit(tmp_path):
-    out = _sweep(tmp_path, "alone", width="sampled_batch_width = 1")
+    out = _sweep(tmp_path, "alone")  # the default: each run alone
     assert store.read_attrs(out)["sampled_batch_width"] == 1
     for run in range(3):
         mine, alone = _full(out, run), _simulated(out, run)

@@ -115,15 +115,13 @@ class SweepSpec(Strict):
     full_series_failed: bool = False  # also keep result.nc of every failed run
     chunk_size: Annotated[int, Field(ge=1)] = 8  # runs per dask task and per store chunk
     batch_width: Annotated[int, Field(ge=1)] = 1  # vmap lanes (results depend on it: fixed)
-    # vmap lanes of the sampled-data engine (sim.control_rate); None: as many runs as a chunk
-    # holds, at most SAMPLED_WIDTH_CAP (SweepPlan.sampled_width; results depend on it: fixed)
-    sampled_batch_width: Annotated[int, Field(ge=1)] | None = None
+    # vmap lanes of the sampled-data engine (sim.control_rate; results depend on it: fixed).
+    # 1: each run alone, bit for bit `simulate` (a wider batch gained 1.3x, within the noise
+    # of its measurement: docs/sweeps.md)
+    sampled_batch_width: Annotated[int, Field(ge=1)] = 1
 
 
 # ----------------------------------------------------------------- the plan
-SAMPLED_WIDTH_CAP = 16  # default lanes of a sampled-data batch at most (docs/sweeps.md)
-
-
 @dataclass(frozen=True)
 class RandomKey:
     key: str  # expanded (no [*])
@@ -150,14 +148,9 @@ class SweepPlan:
 
     @property
     def sampled_width(self) -> int:
-        """The vmap lanes of a batch of sampled-data runs: the file's `sampled_batch_width`, or
-        the most runs a chunk holds (chunk_size, or samples if fewer), at most
-        SAMPLED_WIDTH_CAP. Fixed by the plan, so every batch of the sweep (and a replay) runs
-        the same compiled program."""
-        spec = self.spec
-        if spec.sampled_batch_width is not None:
-            return spec.sampled_batch_width
-        return min(spec.chunk_size, spec.samples, SAMPLED_WIDTH_CAP)
+        """The vmap lanes of a batch of sampled-data runs (the file's `sampled_batch_width`):
+        fixed by the plan, so every batch of the sweep (and a replay) runs one program."""
+        return self.spec.sampled_batch_width
 
     @property
     def grid_shape(self) -> tuple[int, ...]:
