@@ -8,6 +8,7 @@ scenario's own attack, as the command runs them).
     python benchmarks/bench_attack.py [--t-final 80] [--controller secure] [--repeats 3]
                                       [--checkpoints 256] [--segment 2] [--synthesis] [--study]
                                       [--control-rate 100] [--gradient-horizon 5]
+                                      [--budget v=1.0,omega=1.0]
 
 With --control-rate the scenario runs on its digital loop (the sampled-data engine: the
 forward run is `simulate`'s program, the gradient attack/_sampled_rollout.py's); without it,
@@ -57,6 +58,7 @@ def main() -> None:
         help="[s] truncated backpropagation (default: the exact gradient)",
     )
     p.add_argument("--controller", default="secure")
+    p.add_argument("--budget", default="v=1.0,omega=1.0", help="the attack's amplitude bounds")
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--checkpoints", type=int, default=GradientOptions.checkpoints)
     p.add_argument("--segment", type=float, default=GradientOptions.segment)
@@ -72,7 +74,7 @@ def main() -> None:
     scn = px.load_scenario("paper-sine", set=changes)
     gradient = GradientOptions(segment=args.segment, checkpoints=args.checkpoints,
                                horizon=args.gradient_horizon)  # fmt: skip
-    problem = setup_problem(scn, controller=args.controller, gradient=gradient)
+    problem = setup_problem(scn, controller=args.controller, gradient=gradient, budget=args.budget)
     z = jnp.asarray(np.random.default_rng(0).normal(0.0, 0.5, problem.shape))
     forward = lambda: problem.evaluate_signals(problem.signals(z))[0]  # noqa: E731
     gradient_call = lambda: problem.loss_and_grad(z)[1]  # noqa: E731
@@ -91,7 +93,8 @@ def main() -> None:
     engine = (f"the {args.control_rate:g} Hz digital loop" if args.control_rate is not None
               else f"the continuous loop (segment {args.segment:g} s, {args.checkpoints} "
                    "checkpoints per chunk)")  # fmt: skip
-    print(f"paper-sine {args.t_final:g} s, {args.controller}, {problem.shape[0]} channels x "
+    print(f"paper-sine {args.t_final:g} s, {args.controller}, budget {args.budget}, "
+          f"{problem.shape[0]} channels x "
           f"{problem.shape[1]} parameters, on {engine}; gradient horizon "
           f"{args.gradient_horizon or 'none (exact)'}")  # fmt: skip
     print(f"first call (compile + run): forward {compile_fwd:.1f} s, gradient {compile_grad:.1f} s")
