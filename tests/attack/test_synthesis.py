@@ -140,6 +140,8 @@ def test_the_command_writes_a_replayable_attack(tmp_path):
         (["--window", "5"], "is not 'T0:T1'"),
         (["--follower", "0"], "not a follower"),
         (["--iterations", "0"], "iterations = 0"),
+        (["--sine-band", "5:1"], "is not 'LO:HI'"),
+        (["--horizon", "-2"], "horizon = -2.0"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(tmp_path, extra, fragment):

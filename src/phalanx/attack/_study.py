@@ -79,6 +79,7 @@ def study(
     resume: bool = False,
     sine_frequencies: int = 12,
     sine_phases: int = 4,
+    sine_band: tuple[float, float] = (0.02, 5.0),
     random_samples: int | None = None,
     progress: bool = False,
     on_iteration: Callable[[str, Iteration], None] | None = None,
@@ -102,7 +103,8 @@ def study(
             stderr_console().print(f"[bold]{kind}[/]: {problem.objective.describe()}")
         with _count_bar(f"{kind}: sinusoid grid", sine_frequencies * sine_phases,
                         progress) as step:  # fmt: skip
-            sinusoid = best_sinusoid(problem, sine_frequencies, sine_phases, on_step=step)
+            sinusoid = best_sinusoid(problem, sine_frequencies, sine_phases, sine_band,
+                                     on_step=step)  # fmt: skip
         warm = warm_start_from(problem, sinusoid) if warm_start else None
         with iteration_bar(problem, options, progress) as bar:
             callback = bar if on_iteration is None else (lambda it, k=kind: on_iteration(k, it))

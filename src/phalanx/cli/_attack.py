@@ -4,6 +4,7 @@ controller. Registered on the app by cli/_commands.py."""
 
 from __future__ import annotations
 
+import math
 import shlex
 import sys
 from pathlib import Path
@@ -28,6 +29,17 @@ def _span(text: str | None, what: str) -> tuple[float, float] | None:
         return float(a), float(b)
     except ValueError:
         raise fail(f"{what}: {text!r} is not 'T0:T1' in seconds (e.g. '0:80')") from None
+
+
+def _band(text: str) -> tuple[float, float]:
+    lo, sep, hi = text.partition(":")
+    try:
+        band = (float(lo), float(hi))
+    except ValueError:
+        band = (math.nan, math.nan)
+    if not sep or not (0.0 < band[0] <= band[1] < math.inf):
+        raise fail(f"--sine-band: {text!r} is not 'LO:HI' with 0 < LO <= HI in Hz (e.g. '0.02:20')")
+    return band
 
 
 def attack(
@@ -91,8 +103,11 @@ def attack(
         ),
     ] = None,
     sine_frequencies: Annotated[
-        int, typer.Option(help="Frequencies of the sinusoid grid (log-spaced 0.02-5 Hz).")
+        int, typer.Option(help="Frequencies of the sinusoid grid (log-spaced over --sine-band).")
     ] = 12,
+    sine_band: Annotated[
+        str, typer.Option(help="The sinusoid grid's frequencies 'LO:HI' [Hz].")
+    ] = "0.02:5",
     sine_phases: Annotated[int, typer.Option(help="Phases of the sinusoid grid.")] = 4,
     warm_start: Annotated[
         bool,
@@ -137,6 +152,7 @@ def attack(
     options = OptimiserOptions(iterations, restarts, learning_rate, seed=seed)
     objective_options = {"band": band_e1} if objective == "exit_time" else None
     attack_window = _span(window, "--window")
+    grid_band = _band(sine_band)
     score_window = _span(objective_window, "--objective-window")
     setup = lambda kind: setup_problem(  # noqa: E731
         scn,
@@ -169,6 +185,7 @@ def attack(
         resume=resume,
         sine_frequencies=sine_frequencies,
         sine_phases=sine_phases,
+        sine_band=grid_band,
         progress=not quiet,
         warm_start=warm_start,
     )
