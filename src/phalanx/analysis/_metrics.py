@@ -197,22 +197,32 @@ def peak(da: xr.DataArray, t_start: float = 0.0, t_end: float | None = None) -> 
     return w.max(other)
 
 
+def wheel_torque_name(ds: xr.Dataset) -> str:
+    """The variable the torque metrics read: what reached the wheels (`tau_applied`, after the
+    torque limit and the motor lag) where the run recorded it, the command `tau` otherwise
+    (no actuators: the two are the same)."""
+    return "tau_applied" if "tau_applied" in ds.data_vars else "tau"
+
+
 def formation_table(
     ds: xr.Dataset, t_start: float | None = None, *, window: WindowSpec = None
 ) -> xr.Dataset:
     """Per follower: RMS and max |e1|, |e2| over the analysis window (analysis_window; or
-    t >= t_start), and peak |tau| over the run up to the window's end."""
+    t >= t_start), and peak |tau| over the run up to the window's end (of the torque that
+    reached the wheels: wheel_torque_name; attrs["torque"])."""
     win = resolve_window(ds, t_start, window)
     f = followers(_up_to(ds, win))
-    return xr.Dataset(
+    tau = f[wheel_torque_name(ds)]
+    table = xr.Dataset(
         {
             "rms_e1": rms(f.e1, win.t_start),
             "max_e1": peak(f.e1, win.t_start),
             "rms_e2": rms(f.e2, win.t_start),
             "max_e2": peak(f.e2, win.t_start),
-            "peak_tau": peak(f.tau),
+            "peak_tau": peak(tau),
         }
     )
+    return table.assign_attrs(torque=wheel_torque_name(ds))
 
 
 # ----------------------------------------------------------------- comparison metrics
@@ -512,11 +522,12 @@ def comparison_table(
         out[f"settle_{e}"] = settling_time(f[e], band, hold=tail * (last - first))
     for e in ("e1", "e2"):
         out[f"ub_{e}"] = ultimate_bound(f[e], tail)
-    out["effort"] = control_effort(f.tau)
-    out["peak_tau"] = peak(f.tau)
-    out["tv_tau"] = total_variation_rate(f.tau, t0)
-    out["hf_tau"] = high_frequency_fraction(f.tau, cutoff, t0)
-    out["f_tau"] = dominant_frequency(f.tau, cutoff, t0)
+    tau = f[wheel_torque_name(ds)]
+    out["effort"] = control_effort(tau)
+    out["peak_tau"] = peak(tau)
+    out["tv_tau"] = total_variation_rate(tau, t0)
+    out["hf_tau"] = high_frequency_fraction(tau, cutoff, t0)
+    out["f_tau"] = dominant_frequency(tau, cutoff, t0)
     out["hf_omega"] = high_frequency_fraction(f.omega, cutoff, t0, dim=None)
     for ch, a in (("v", "v"), ("w", "w")):
         out[f"a_hat_{ch}_max"] = f[f"a_hat_{ch}"].max("time")
@@ -530,7 +541,7 @@ def comparison_table(
         table[k].attrs.update(long_name=label, units=unit)
     table.attrs.update(
         t_start=win.t_start, t_end=win.t_end, window=win.description, band=band, tail=tail,
-        cutoff=cutoff,
+        cutoff=cutoff, torque=wheel_torque_name(ds),
     )  # fmt: skip
     return table
 
@@ -595,8 +606,8 @@ WINDOWED = (
 )
 
 
-def _source(name: str) -> str:
-    """The result variable a metric is computed from."""
+def _source(name: str, ds: xr.Dataset) -> str:
+    """The result variable of `ds` a metric is computed from."""
     for e in ("e1", "e2"):
         if name.endswith(e):
             return e
@@ -606,7 +617,7 @@ def _source(name: str) -> str:
         return name[:7]  # a_hat_v, a_hat_w
     if name.endswith("_bound"):
         return f"attack_{name[2]}"
-    return "tau"
+    return wheel_torque_name(ds)
 
 
 def why_nan(
@@ -623,7 +634,7 @@ def why_nan(
     is its value: the quantity does not exist (no torque on a velocity-driven plant, no
     estimate in this controller, no attack on the link, no spectral peak above the cutoff)."""
     run = _up_to(ds, window)
-    sig = run[_source(name)].sel(robot=robot)
+    sig = run[_source(name, ds)].sel(robot=robot)
     data = within(sig, window.t_start) if name in WINDOWED else sig
     if data.sizes["time"] == 0:
         ends = float(sig.time[-1])
@@ -696,7 +707,8 @@ def metrics(ds: xr.Dataset, t_start: float | None = None, *, window: WindowSpec 
     `t_start` (the older argument) means t >= t_start, unchecked. The rest over the run up to
     the window's end. `df.attrs`: "units" per column, "window" (a Window: t_start, t_end,
     description for a title), "warnings" (the messages of the MetricWarnings emitted, one per
-    reason a metric is NaN)."""
+    reason a metric is NaN), "torque" (the variable the torque metrics read: wheel_torque_name).
+    """
     win = resolve_window(ds, t_start, window)
     table = run_metrics(ds, RUN_METRICS, window=win)
     table.attrs.update(band=BAND, tail=TAIL, cutoff=CUTOFF)
@@ -707,6 +719,6 @@ def metrics(ds: xr.Dataset, t_start: float | None = None, *, window: WindowSpec 
     df.insert(0, "leader", [int(ds.leader.sel(robot=r)) for r in df.index])
     df.attrs.update(
         units={k: UNITS[k] for k in RUN_METRICS}, t_start=win.t_start, window=win,
-        warnings=messages,
+        warnings=messages, torque=wheel_torque_name(ds),
     )  # fmt: skip
     return df

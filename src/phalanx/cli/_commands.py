@@ -169,7 +169,10 @@ def _metrics_table(table, title: str) -> Table:
 
     out = Table(title=table_text(title), title_justify="left")
     out.add_column("robot", justify="right")
-    for _, header, _ in RUN_COLUMNS:
+    at_wheels = table.attrs.get("torque") == "tau_applied"  # under actuators: not the command
+    for col, header, _ in RUN_COLUMNS:
+        if col == "peak_tau" and at_wheels:
+            header = "peak |tau|\nat wheels [N m]"
         out.add_column(table_text(header), justify="right")
     for rid, row in table.iterrows():
         cells = []

@@ -19,7 +19,7 @@ NETCDF3_SIGNATURES = (b"CDF\x01", b"CDF\x02", b"CDF\x05")
 # what a phalanx result holds (docs/results.md), checked by open_result before any reader
 # relies on it: name -> dims
 REQUIRED: dict[str, tuple[str, ...]] = {
-    **{v.name: ("time", *v.dims) for v in VARIABLES},
+    **{v.name: ("time", *v.dims) for v in VARIABLES if not v.optional},
     "leader": ("robot",),
     "sensor_offset": ("robot",),
 }

@@ -558,15 +558,47 @@ def formation_errors(
     return _two_panels(ds, panels, ax, "formation_errors", "Fig. 4 formation errors", options)
 
 
+def wheel_torque_name(ds: xr.Dataset) -> str:
+    """What reached the wheels (`tau_applied`) where the run recorded it, else the command: the
+    variable the torque metrics read too (analysis/_metrics.py; io and analysis are siblings)."""
+    return "tau_applied" if "tau_applied" in ds.data_vars else "tau"
+
+
+def _wheel_torques(wheel: str) -> Draw:
+    """The torque that reached the wheels, one line per follower; under actuators the command
+    as a thin dotted line of the same colour, and a torque limit +-tau_max dashed."""
+
+    def draw(ax: Axes, ds: xr.Dataset, linestyle: LineStyleType | None, label: bool) -> None:
+        applied = wheel_torque_name(ds)
+        _plot_followers(ax, ds, applied, linestyle=linestyle, label=label, wheel=wheel)
+        if applied == "tau":
+            return
+        t = ds["time"].values
+        for r in _robots(ds):
+            ax.plot(t, ds["tau"].sel(robot=r.id, wheel=wheel).values, color=r.color, lw=0.6,
+                    linestyle=":", alpha=0.7)  # fmt: skip
+        limits = ds["torque_limit"].values if "torque_limit" in ds else np.array([])
+        for k, limit in enumerate(np.unique(limits[np.isfinite(limits)])):
+            for sign in (1.0, -1.0):
+                first = label and k == 0 and sign > 0
+                ax.axhline(sign * limit, color="0.2", linestyle="--", lw=0.9,
+                           label="torque limit" if first else None)  # fmt: skip
+
+    return draw
+
+
 def torques(ds: xr.Dataset, ax: AxesArg = None, *, options: FigureOptions | None = None) -> Figure:
     """Paper Fig. 5 ("Control torque tau_j"): (a) tau_1 (right wheel), (b) tau_2 (left wheel).
 
-    `options`: the look of a new figure (``ax=None``; default: screen)."""
+    Under actuators (a torque limit, a motor lag) the lines are the torques that reached the
+    wheels, the commands are thin dotted lines and the limit is dashed. `options`: the look of
+    a new figure (``ax=None``; default: screen)."""
+    at = ", at the wheels" if wheel_torque_name(ds) == "tau_applied" else ""
     panels = [
-        Panel(_followers_of("tau", wheel="right"), r"$\tau_{1,j}$ [N m]",
-              r"(a) $\tau_1$ (right wheel)", r"$\tau_1$ (right) [N m]"),
-        Panel(_followers_of("tau", wheel="left"), r"$\tau_{2,j}$ [N m]",
-              r"(b) $\tau_2$ (left wheel)", r"$\tau_2$ (left) [N m]"),
+        Panel(_wheel_torques("right"), r"$\tau_{1,j}$ [N m]",
+              rf"(a) $\tau_1$ (right wheel{at})", r"$\tau_1$ (right) [N m]"),
+        Panel(_wheel_torques("left"), r"$\tau_{2,j}$ [N m]",
+              rf"(b) $\tau_2$ (left wheel{at})", r"$\tau_2$ (left) [N m]"),
     ]  # fmt: skip
     return _two_panels(ds, panels, ax, "torques", "Fig. 5 control torques", options)
 
@@ -706,9 +738,9 @@ def impulse_attacks(
     panels = [
         Panel(_followers_of("e1", distinct=True), "$e_{1,j}$ [m]", "(a) distance errors", ""),
         Panel(_followers_of("e2", distinct=True), "$e_{2,j}$ [rad]", "(b) angle errors", ""),
-        Panel(_followers_of("tau", wheel="right"), r"$\tau_{1,j}$ [N m]",
+        Panel(_wheel_torques("right"), r"$\tau_{1,j}$ [N m]",
               "(c) right-wheel torque", ""),
-        Panel(_followers_of("tau", wheel="left"), r"$\tau_{2,j}$ [N m]",
+        Panel(_wheel_torques("left"), r"$\tau_{2,j}$ [N m]",
               "(d) left-wheel torque", ""),
         Panel(_two_channels("a_hat_v", "a_hat_w", r"$\hat a_\omega$ [rad/s] (dashed)"),
               r"$\hat a_v$ [m/s] (solid)", "(e) attack-bound estimates", ""),

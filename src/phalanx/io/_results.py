@@ -99,7 +99,10 @@ def to_dataset(built: BuiltScenario, traj: Trajectory) -> xr.Dataset:
 
     data: dict[str, tuple] = {}
     for var in VARIABLES:
-        values = np.asarray(field_of(rec, var.source))
+        field = field_of(rec, var.source)
+        if field is None:
+            continue
+        values = np.asarray(field)
         values = values if var.column is None else values[..., var.column]
         values = per_robot(values) if var.followers_only else values
         var_attrs = {"long_name": var.long_name, "units": var.units}
@@ -118,6 +121,15 @@ def to_dataset(built: BuiltScenario, traj: Trajectory) -> xr.Dataset:
         offset,
         {"long_name": "sensor offset d_j ahead of the axle", "units": "m"},
     )
+    if loop.actuators is not None:
+        limit = np.full(n, np.nan)
+        limit[fol] = np.where(np.isfinite(loop.actuators.torque_limit),
+                              np.asarray(loop.actuators.torque_limit), np.nan)  # fmt: skip
+        data["torque_limit"] = (
+            ("robot",),
+            limit,
+            {"long_name": "torque limit of each wheel (NaN: none)", "units": "N m"},
+        )
     failure = traj.failure
     attrs: dict[str, str | float | int] = {
         "scenario_name": built.scenario.name,

@@ -5,7 +5,8 @@ from this table, and docs/results.md lists the same variables.
 A record field with a trailing axis (pose (x, y, theta), a_hat (v, omega), attack (theta, v,
 omega), ...) gives one variable per `column`, or one variable over `wheel` or `channel` where
 every entry has the same unit.
-Variables of followers only are NaN for the root leader.
+Variables of followers only are NaN for the root leader. A variable whose Record field is None
+(tau_applied without actuators: the command reaches the wheels as it is) is not written.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ class Variable(NamedTuple):
     units: str  # UDUNITS syntax, one unit per variable (CF): m/s and rad/s never share one
     long_name: str
     followers_only: bool = True
+    optional: bool = False  # written only where the run has it (its Record field is not None)
 
 
 R, W, C = ("robot",), ("robot", "wheel"), ("robot", "channel")
@@ -53,7 +55,10 @@ VARIABLES: tuple[Variable, ...] = (
     Variable("received_theta", "received", 0, R, "rad", "leader heading as received"),
     Variable("received_v", "received", 1, R, "m/s", "leader v as received, eq. (5)"),
     Variable("received_w", "received", 2, R, "rad/s", "leader omega as received, eq. (5)"),
-    Variable("tau", "tau", None, W, "N m", "wheel torques (right, left), eq. (23)"),
+    Variable("tau", "tau", None, W, "N m", "wheel torques (right, left) commanded, eq. (23)"),
+    Variable("tau_applied", "tau_applied", None, W, "N m",
+             "wheel torques reaching the wheels after the torque limit and motor lag",
+             optional=True),
     Variable("tau_d", "tau_d", None, W, "N m", "disturbance torques, eq. (3)"),
     Variable("alpha_v", "controller.alpha", 0, R, "m/s", "virtual control of v, eq. (15)"),
     Variable("alpha_w", "controller.alpha", 1, R, "rad/s", "virtual control of omega, eq. (15)"),

@@ -47,8 +47,8 @@ class Panel:
 PANELS = (
     Panel("e1", "distance error e1", "m", (("e1", "var:e1"),)),
     Panel("e2", "angle error e2", "rad", (("e2", "var:e2"),)),
-    Panel("tau", "wheel torques tau", "N m", (("tau right", "sel:tau:wheel:right"),
-                                              ("tau left", "sel:tau:wheel:left"))),
+    Panel("tau", "wheel torques tau (at the wheels under actuators)", "N m",
+          (("tau right", "torque:tau:wheel:right"), ("tau left", "torque:tau:wheel:left"))),
     Panel("a_hat_v", "a_hat_v against the true bound max|a_v|", "m/s",
           (("a_hat_v", "var:a_hat_v"), ("max|a_v|", "bound:attack_v"))),
     Panel("a_hat_w", "a_hat_w against the true bound max|a_w|", "rad/s",
@@ -75,6 +75,9 @@ def _series(ds: xr.Dataset, robot: int, spec: str) -> np.ndarray:
         return np.full(n, np.nan)
     if kind == "var":
         return ds[name].sel(robot=robot).values.astype(float)
+    if kind == "torque":  # what reached the wheels where recorded (tau_applied), else tau
+        name = "tau_applied" if "tau_applied" in ds else name
+        return ds[name].sel({"robot": robot, args[1]: args[2]}).values.astype(float)
     if kind == "sel":
         return ds[name].sel({"robot": robot, args[1]: args[2]}).values.astype(float)
     if kind == "bound":  # the true attack bound: max |a| over the run, drawn as a level

@@ -57,10 +57,11 @@ class Record(NamedTuple):
     e1: Array  # the true errors (a controller's own use the leader heading as received)
     e2: Array
     controller: ControllerSignals  # leaves (F, ...)
-    tau: Array  # (F, 2) right, left
+    tau: Array  # (F, 2) right, left: the command
     tau_d: Array  # (F, 2)
     attack: Array  # (F, 3) theta, v, omega
     received: Array  # (F, 3)
+    tau_applied: Array | None = None  # (F, 2) at the wheels, after limit and lag; None: = tau
 
 
 class Snapshot(NamedTuple):
@@ -77,15 +78,19 @@ class Snapshot(NamedTuple):
 
 
 def record_of(loop: ClosedLoop, t: Array, truth: Snapshot, signals: ControllerSignals,
-              tau: Array, received: Array) -> Record:  # fmt: skip
+              tau: Array, received: Array, motors: Array | None) -> Record:  # fmt: skip
     """The recorded sample at `t`, the one place every engine builds it: the true poses,
-    geometry and errors of `truth`, the controllers' `signals`, the torque command `tau` and
-    what the controllers used as `received` (NaN torques on a velocity plant: none acts)."""
+    geometry and errors of `truth`, the controllers' `signals`, the torque command `tau`, with
+    actuators the torque that reaches the wheels (the `motors`' state), and what the
+    controllers used as `received` (NaN torques on a velocity plant: none acts)."""
     tau_d = loop.disturbances(t)
+    applied = None if loop.actuators is None else loop.applied_torque(tau, motors)
     torque_input = loop.torque_input()
     if not torque_input.all():
         tau = jnp.where(torque_input[:, None], tau, jnp.nan)
         tau_d = jnp.where(torque_input[:, None], tau_d, jnp.nan)
+        if applied is not None:
+            applied = jnp.where(torque_input[:, None], applied, jnp.nan)
     geom, m = truth.geometry, truth.measurement
     return Record(
         pose=truth.poses,
@@ -102,6 +107,7 @@ def record_of(loop: ClosedLoop, t: Array, truth: Snapshot, signals: ControllerSi
         tau_d=tau_d,
         attack=truth.attack,
         received=received,
+        tau_applied=applied,
     )
 
 
@@ -356,7 +362,7 @@ class ClosedLoop(eqx.Module):
             ctrl=ctrl_dot,
             motors=self.motor_rates(tau, y.motors),
         )
-        return _Evaluation(derivative, record_of(self, t, snap, sig, tau, snap.received))
+        return _Evaluation(derivative, record_of(self, t, snap, sig, tau, snap.received, y.motors))
 
     def vector_field(self, t: Array, y: FleetState, args=None) -> FleetState:
         return self.evaluate(t, y).derivative

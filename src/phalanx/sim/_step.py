@@ -236,7 +236,7 @@ def control(loop: ClosedLoop, hw: Hardware, stepping: Stepping, carry: StepState
     tau = rows_where(due, tau_new, carry.tau)
     signals = rows_where(due, sig_new, carry.signals)
     used = rows_where(due, sensed.received, carry.received)
-    record = record_of(loop, t, sensed.truth, signals, tau, used)
+    record = record_of(loop, t, sensed.truth, signals, tau, used, y.motors)
     y = FleetState(y.leader_pose, y.plants, ctrl, y.motors)
     carry = carry._replace(y=y, tau=tau, signals=signals, received=used)
     return carry, record
