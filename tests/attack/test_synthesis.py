@@ -122,6 +122,19 @@ def test_the_command_writes_a_replayable_attack(tmp_path):
     ds = px.open_result(tmp_path / "replay" / "result.nc")
     value = float(make_objective("rms_e1", 0.1, T)(trace_of_dataset(ds)))
     assert value == pytest.approx(float(history.attrs["value"]), rel=1e-9, abs=0.0)
+    # the runs under each attack are kept, and `phalanx report` of the folder shows them
+    found = px.open_result(out / "secure" / "found.nc")
+    assert float(make_objective("rms_e1", 0.1, T)(trace_of_dataset(found))) == pytest.approx(
+        value, rel=1e-6
+    )
+    html = runner.invoke(app, ["report", str(out), "-q"])
+    assert html.exit_code == 0, html.output
+    page = (out / "report.html").read_text()
+    for name in ("secure: found", "secure: best sinusoid", "secure: scenario", "worst-case"):
+        assert name in page, name
+    (out / "secure" / "scenario.nc").unlink()
+    older = runner.invoke(app, ["report", str(out), "-q"])
+    assert older.exit_code == 2 and "scenario.nc" in older.stderr, older.output
     # --resume continues the checkpoint: nothing is left to do, the same attack comes out
     again = runner.invoke(app, [*args[:-1], "--resume"])  # with its progress bars
     assert again.exit_code == 0, again.output

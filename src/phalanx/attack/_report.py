@@ -1,6 +1,8 @@
 """The files of `phalanx attack`: per controller KIND/attack.toml (the found attack as a
-complete scenario), KIND/attack.nc (the optimisation history), figures; and report.md with the
-comparison, the attack's profile and the commands that reproduce it."""
+complete scenario), KIND/attack.nc (the optimisation history), the runs under each attack
+(KIND/found.nc, best-sinusoid.nc, scenario.nc: what `phalanx report` of the folder shows),
+figures; and report.md with the comparison, the attack's profile and the commands that
+reproduce it."""
 
 from __future__ import annotations
 
@@ -19,16 +21,23 @@ def _fmt(v, digits: int = 5) -> str:
     return f"{v:.{digits}g}" if isinstance(v, float) else str(v)
 
 
+# the run under each attack a study compares, as a result file of KIND/
+REPLAY_FILES = {"found": "found.nc", "best sinusoid": "best-sinusoid.nc", "scenario": "scenario.nc"}
+
+
 def write_controller_files(
     out: Path, st: ControllerStudy, figure_format: str = "png"
 ) -> list[Path]:
     from ..io._atomic import write_text
+    from ..io._results import save
 
     folder = out / st.kind
     folder.mkdir(parents=True, exist_ok=True)
     written = [write_text(folder / "attack.toml", st.synthesis.to_toml())]
     write_history(folder / "attack.nc", st.synthesis)
     written.append(folder / "attack.nc")
+    for name, ds in st.datasets.items():
+        written.append(save(ds, folder / REPLAY_FILES[name]))
     written += write_figures(folder, st, figure_format)
     return written
 

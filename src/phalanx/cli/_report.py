@@ -21,8 +21,8 @@ def report(
     source: Annotated[
         Path,
         typer.Argument(
-            help="A run's result.nc (or its folder), a `phalanx compare` folder, or a sweep "
-            "store (`phalanx sweep --out`)."
+            help="A run's result.nc (or its folder), a `phalanx compare` folder, a sweep "
+            "store (`phalanx sweep --out`) or a `phalanx attack` folder."
         ),
     ],
     out: Annotated[

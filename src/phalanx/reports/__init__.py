@@ -4,6 +4,7 @@ browser with the network off (plotly.js is embedded once, inline).
     px.report("runs/paper-sine/result.nc")      # -> runs/paper-sine/report.html
     px.report("runs/compare-paper-sine")        # a `phalanx compare` folder
     px.report("runs/paper-mc.zarr")             # a sweep store -> STORE/summary/report.html
+    px.report("runs/attack")                    # a `phalanx attack` folder
 
 Plotly, because it writes one HTML file with everything inline, has frames and sliders for the
 formation's time slider, and hover, zoom and linked axes built in: the only page code of our own
@@ -29,7 +30,8 @@ REPORT_NAME = "report.html"
 
 
 def _kind(path: Path) -> str:
-    """'run', 'compare' or 'sweep' for a path, or a ResultError saying what it is not."""
+    """'run', 'compare', 'sweep' or 'attack' for a path, or a ResultError saying what it is
+    not."""
     if not path.exists():
         raise ResultError(f"{str(path)!r}: no such file or folder")
     if path.is_file():
@@ -45,16 +47,19 @@ def _kind(path: Path) -> str:
         return "compare"
     if (path / "result.nc").is_file():
         return "run"
+    if (path / "report.md").is_file() and any(path.glob("*/attack.nc")):
+        return "attack"
     raise ResultError(
         f"{str(path)!r}: a folder of no known kind (a `phalanx compare` folder has metrics.csv "
-        "and report.md, a sweep store zarr.json, a run folder result.nc)"
+        "and report.md, a sweep store zarr.json, a run folder result.nc, a `phalanx attack` "
+        "folder report.md and KIND/attack.nc)"
     )
 
 
 def _default_out(path: Path, kind: str) -> Path:
     if kind == "sweep":
         return path / "summary" / REPORT_NAME  # beside `phalanx summary`'s figures
-    if kind == "compare" or path.is_dir():
+    if kind in ("compare", "attack") or path.is_dir():
         return path / REPORT_NAME
     return path.parent / REPORT_NAME
 
@@ -64,16 +69,18 @@ def report(source, out: str | os.PathLike | None = None, *, window=None) -> Path
 
     Args:
         source: a run (`result.nc`, its folder, or the Dataset of `px.simulate` /
-            `px.open_result`), a `phalanx compare` folder (or the `px.Comparison`), or a
-            sweep store (`phalanx sweep --out`).
-        out: the HTML file. Default: `report.html` beside `result.nc`, in the compare folder,
-            in `STORE/summary/`; for an in-memory result, in the current folder.
+            `px.open_result`), a `phalanx compare` folder (or the `px.Comparison`), a
+            sweep store (`phalanx sweep --out`), or a `phalanx attack` folder (each
+            controller under its found attack, the best sinusoid and the scenario's attack).
+        out: the HTML file. Default: `report.html` beside `result.nc`, in the compare or
+            attack folder, in `STORE/summary/`; for an in-memory result, in the current
+            folder.
         window: the analysis window of a run's metrics table (as `px.metrics`).
 
     Raises:
         ResultError: the source does not exist or is not a phalanx result.
     """
-    from ._run import compare_report, read_compare_folder, run_report
+    from ._run import attack_report, compare_report, read_compare_folder, run_report
     from ._sweep import sweep_report
 
     target = None if out is None else Path(out)
@@ -100,6 +107,8 @@ def report(source, out: str | os.PathLike | None = None, *, window=None) -> Path
     if kind == "compare":
         results, frame, markdown = read_compare_folder(path)
         return compare_report(results, frame, markdown, target, str(source))
+    if kind == "attack":
+        return attack_report(path, target, str(source), window)
     import phalanx as px
 
     nc = path / "result.nc" if path.is_dir() else path

@@ -222,7 +222,13 @@ def _compare_tables(frame: pd.DataFrame, units: Mapping[str, str]) -> tuple[str,
 
 
 def compare_report(
-    results: Mapping[str, xr.Dataset], frame: pd.DataFrame, markdown: str, out: Path, source: str
+    results: Mapping[str, xr.Dataset],
+    frame: pd.DataFrame,
+    markdown: str,
+    out: Path,
+    source: str,
+    title: str = "controller comparison",
+    findings: list[str] | None = None,
 ) -> Path:
     import phalanx as px
 
@@ -231,6 +237,7 @@ def compare_report(
     groups = list(results.items())
     sections, figures = _plot_sections(groups)
     head, finds = findings_of(markdown)
+    finds = findings if findings is not None else finds
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         units = px.metrics(groups[0][1]).attrs.get("units", {})
@@ -255,8 +262,49 @@ def compare_report(
     name = first.get("scenario_name", "comparison")
     return render(
         out, kind="compare", figures=figures, sections=sections,
-        failures=_failures(groups, True), title=f"{name}: controller comparison",
+        failures=_failures(groups, True), title=f"{name}: {title}",
         subtitle=f"{', '.join(results)}; {len(followers(groups[0][1]))} followers, "
         f"{t_end:g} s; from {source}",
         created=first.get("created", ""), data_json=markup(json_script({"kind": "compare"})),
     )  # fmt: skip
+
+
+# ----------------------------------------------------------------- attack folder
+def read_attack_folder(folder: Path) -> dict[str, xr.Dataset]:
+    """The runs of a `phalanx attack` folder: "KIND: found" / "KIND: best sinusoid" /
+    "KIND: scenario" -> that controller's run under that attack (KIND/*.nc)."""
+    import phalanx as px
+
+    from ..attack._report import REPLAY_FILES
+
+    results: dict[str, xr.Dataset] = {}
+    for history in sorted(folder.glob("*/attack.nc")):
+        kind = history.parent
+        missing = [f for f in REPLAY_FILES.values() if not (kind / f).is_file()]
+        if missing:
+            raise ResultError(
+                f"{str(folder)!r}: {kind.name}/ has no {', '.join(missing)} (the runs the report "
+                "shows; an older `phalanx attack` did not write them: run it again)"
+            )
+        for name, file in REPLAY_FILES.items():
+            results[f"{kind.name}: {name}"] = px.open_result(kind / file)
+    return results
+
+
+def attack_report(folder: Path, out: Path, source: str, window=None) -> Path:
+    """A `phalanx attack` folder's report: each controller under its found attack, the best
+    sinusoid and the scenario's attack, overlaid; report.md's comparison as the findings."""
+    from ..analysis._report import metrics_frame
+
+    results = read_attack_folder(folder)
+    markdown = (folder / "report.md").read_text(encoding="utf-8")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        frame = metrics_frame(results, window=window)
+    table = markdown.split("## The found attack against the baselines")[-1].split("\n## ")[0]
+    rows = [line.strip("| ").split(" | ") for line in table.splitlines() if line.startswith("| ")]
+    findings = [
+        f"{r[0]}, {r[1]}: {r[2]} (found / this: {r[3]})" for r in rows[2:] if len(r) >= 4
+    ]  # rows[0] the header, rows[1] its rule
+    return compare_report(results, frame, markdown, out, source,
+                          title="worst-case attacks", findings=findings)  # fmt: skip
