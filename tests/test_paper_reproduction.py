@@ -85,6 +85,18 @@ def test_attack_bound_estimates_exceed_the_true_bound(sine):
 
 
 @pytest.mark.slow
+def test_follower_4_oscillates_from_about_11_to_about_25_s(sine):
+    """README and docs/findings.md section 2: follower 4's ~2.5 Hz torque oscillation lives in
+    t ~ 11-25 s (their command: phalanx metrics --window 11:25, then 26:80)."""
+    from phalanx.analysis._metrics import comparison_table
+
+    def share(window):
+        return float(comparison_table(sine, window=window).hf_tau.sel(robot=4))
+
+    assert share("11:25") > 0.95 and share("26:80") < 0.01 and share("0:11") < 0.05
+
+
+@pytest.mark.slow
 def test_runs_are_bit_identical():
     a = _run("paper-impulse", ["sim.t_final=1.0"])
     b = _run("paper-impulse", ["sim.t_final=1.0"])
