@@ -114,3 +114,38 @@ def test_a_packet_buffer_beyond_this_machine_is_refused_before_the_run():
     )  # fmt: skip
     with pytest.raises(px.ScenarioError, match=r"attacks: a replay's lag .* packets of history"):
         px.build(scn)
+
+
+@pytest.mark.parametrize(
+    "changes",
+    [
+        ['sensors.preset="small-robot"'],
+        ['sensors.preset="small-robot"', "robots[2].sensors={noise={l=0.05}}"],
+        ['sensors.preset="small-robot"', 'robots[3].sensors={preset="ideal"}'],
+        ["sensors={noise={l=0.02}}", 'robots[3].sensors={preset="small-robot", quantum={l=0.1}}'],
+        ["sensors={encoder_counts=100}", 'robots[3].sensors={preset="ideal"}'],
+    ],
+)
+def test_the_resolved_scenario_writes_the_presets_numbers(tmp_path, changes):
+    """scenario.toml of a run says what each follower's sensors were, and builds the same."""
+    from phalanx.scenario._load import scenario_to_toml
+
+    scn = px.load_scenario("paper-sine", [SAMPLED, *changes])
+    text = scenario_to_toml(scn)
+    written = tomllib.loads(text)["sensors"]
+    assert set(written["noise"]) == set(written["quantum"]) == {"l", "phi", "theta", "v", "omega"}
+    if "small-robot" in changes[0]:
+        assert written["noise"]["l"] == 0.01
+        # left to the preset where a robot's own preset could mean "no encoders"
+        robot_preset = any(c.startswith("robots[") and "preset" in c for c in changes)
+        assert written.get("encoder_counts") == (None if robot_preset else 4096)
+    path = tmp_path / "resolved.toml"
+    path.write_text(text)
+    again = px.load_scenario(path)
+    a, b = px.build(scn).hardware.sensors, px.build(again).hardware.sensors
+    np.testing.assert_array_equal(a.noise, b.noise)
+    np.testing.assert_array_equal(a.quantum, b.quantum)
+    assert (a.encoders is None) == (b.encoders is None)
+    if a.encoders is not None:
+        np.testing.assert_array_equal(a.encoders.counts, b.encoders.counts)
+    assert scenario_to_toml(again) == text  # resolving is idempotent

@@ -323,6 +323,7 @@ def run(
             "window": _window_text(table),
             "metrics": _metrics_json(table),
             "solver": solver,
+            "hardware": ds.attrs["hardware"],
             "written": [str(p) for p in written],
         })  # fmt: skip
     else:
@@ -332,6 +333,8 @@ def run(
         steps = "plant steps" if solver["method"].startswith("sampled") else "steps"
         console.print(f"solver: {solver['method']}, {solver['steps']} {steps} "
                       f"({solver['rejected_steps']} rejected)")  # fmt: skip
+        if solver["method"].startswith("sampled"):
+            console.print(f"hardware: {ds.attrs['hardware']}", highlight=False)
         console.print("wrote: " + ", ".join(str(p) for p in written), highlight=False)
     if failure is not None:
         raise fail(f"{failure}; the samples up to then are in {path}", EXIT_NUMERICAL_FAILURE)

@@ -86,6 +86,7 @@ def to_dataset(built: BuiltScenario, traj: Trajectory) -> xr.Dataset:
     """The Result of a run as a labelled Dataset (see docs/results.md)."""
     from .._disturbances import WHEELS
     from ..network._attacks import FIELDS
+    from ..scenario._effects import effects_in_force
     from ..scenario._load import scenario_to_toml
 
     rec, loop = traj.record, built.loop
@@ -141,6 +142,8 @@ def to_dataset(built: BuiltScenario, traj: Trajectory) -> xr.Dataset:
         "failure": "" if failure is None else failure.message(built.robot_ids),
         "t_final": built.t_final,
         "solver": solver_name(built),
+        "hardware": "; ".join(effects_in_force(built.scenario, list(built.follower_ids)))
+        or "ideal (exact sensors, an ideal network, motors as commanded)",
         "num_steps": traj.num_steps,
         "num_rejected_steps": traj.num_rejected,
         "solver_rtol": float(built.scenario.sim.rtol),

@@ -319,6 +319,7 @@ def resolve(scenario: Scenario) -> Scenario:
     changed = _resolve_params(scenario, data)
     changed |= _resolve_signals(scenario, data)
     changed |= _resolve_path(scenario, data)
+    changed |= _resolve_sensor_presets(scenario, data)
     return validate_scenario(data, scenario._source, warn=False) if changed else scenario
 
 
@@ -367,6 +368,46 @@ def _resolve_params(scn: Scenario, data: dict) -> bool:
         if isinstance(value, Distribution):
             data["robot_params"][name] = value.centre
     return changed
+
+
+def _filled(table: dict, preset: str, under: dict | None = None) -> dict:
+    """A sensors table with the numbers of `preset` written out where it gives none: a key of
+    `under` (the [sensors] table a robot's own merges over, as given) first."""
+    from ._hardware import PRESETS, SENSOR_CHANNELS
+
+    out = dict(table)
+    for name in ("noise", "quantum"):
+        given = dict(out.get(name, {}))
+        below = (under or {}).get(name, {})
+        for c in SENSOR_CHANNELS:
+            given.setdefault(c, below.get(c, PRESETS[preset][name][c]))
+        out[name] = given
+    counts = out.get("encoder_counts", (under or {}).get("encoder_counts"))
+    counts = counts if counts is not None else PRESETS[preset]["encoder_counts"]
+    if counts is not None:
+        out["encoder_counts"] = counts
+    return out
+
+
+def _resolve_sensor_presets(scn: Scenario, data: dict) -> bool:
+    """The numbers of each sensors `preset` written out (the preset's name kept, now changing
+    nothing), so that a resolved scenario says what each follower's sensors were. [sensors]'
+    encoder count is left to its preset when a robot names a preset of its own: that robot's
+    'no encoders' could not be written as a number."""
+    base = data.get("sensors")
+    own = [(k, r["sensors"]) for k, r in enumerate(data["robots"]) if r.get("sensors")]
+    if base is None and not any("preset" in t for _, t in own):
+        return False
+    given = dict(base or {})
+    for k, table in own:
+        if "preset" in table:
+            data["robots"][k]["sensors"] = _filled(table, table["preset"], given)
+    if base is not None:
+        filled = _filled(base, base.get("preset", "ideal"))
+        if any("preset" in t for _, t in own) and "encoder_counts" not in base:
+            filled.pop("encoder_counts", None)
+        data["sensors"] = filled
+    return True
 
 
 def _signal_slots(data: dict):

@@ -1,5 +1,7 @@
-"""Under motor limits a result says what reached the wheels: `tau_applied` beside the command,
-torque metrics and Fig. 5 from it, the limit recorded and drawn (issue 26)."""
+"""A hardware run says what it modelled (issue 26): under motor limits what reached the wheels
+(`tau_applied` beside the command, torque metrics and Fig. 5 from it, the limit recorded and
+drawn), and every effect in force with its numbers (the run command's `hardware:` line and the
+result's attrs)."""
 
 from __future__ import annotations
 
@@ -75,3 +77,41 @@ def test_the_run_table_says_the_torque_is_at_the_wheels(limited, tmp_path):
     out = CliRunner().invoke(app, ["metrics", str(path)], env={"COLUMNS": "120"})
     assert out.exit_code == 0, out.output
     assert "at wheels" in out.stdout
+
+
+def test_a_result_and_the_run_command_say_what_the_run_modelled(limited, tmp_path):
+    from typer.testing import CliRunner
+
+    from phalanx.cli._commands import app
+
+    said = limited.attrs["hardware"]
+    assert said == ("motors: torque limit 120 N m (robots 1, 2, 3), "
+                    "torque limit 120 N m, lag 10 ms (robot 4)")  # fmt: skip
+    args = ["run", "paper-sine", *(a for s in SHORT for a in ("--set", s)), "--set",
+            f"actuators.torque_limit={LIMIT}", "--set", "robots[4].actuators={motor_lag=0.01}",
+            "--no-figures", "--out", str(tmp_path / "run")]  # fmt: skip
+    out = CliRunner().invoke(app, args, env={"COLUMNS": "200"})
+    assert out.exit_code == 0, out.output
+    assert f"hardware: {said}" in out.stdout
+
+
+def test_every_effect_in_force_is_named_with_its_numbers():
+    from phalanx.scenario._effects import effects_in_force
+
+    scn = px.load_scenario("paper-sine", [
+        "sim.control_rate=100", 'sim.control_offsets="staggered"', 'sensors.preset="small-robot"',
+        "robots[2].sensors={noise={l=0.05}}", "network.delay=0.02", "network.jitter=0.005",
+        "network.loss={model='gilbert-elliott', rate=0.1, burst=4}",
+        "network.links=[{transmitter=0, receiver=2, delay=0.1, message_rate=50}]",
+        'attacks=[{kind="dos", transmitter=0, start=1.0, end=2.0}, '
+        '{kind="replay", transmitter=1, receiver=3, start=3.0, end=4.0, lag=0.5}]',
+    ])  # fmt: skip
+    said = effects_in_force(scn, [1, 2, 3, 4])
+    assert said[0].startswith("sensors: noise l 0.01 m, phi 0.002 rad, theta 0.005 rad;")
+    assert "encoders 4096 counts/rev (robots 1, 3, 4), noise l 0.05 m" in said[0]
+    assert said[1] == ("network: delay 20 ms, jitter 5 ms, loss 10 % (gilbert-elliott, bursts "
+                       "of 4); 0 -> 2: delay 100 ms, packets at 50 Hz")  # fmt: skip
+    assert said[2] == ("packet attacks: denial of service on 0 -> every follower in [1, 2) s, "
+                       "replay 0.5 s old on 1 -> 3 in [3, 4) s")  # fmt: skip
+    assert said[3] == "controllers staggered over the period"
+    assert effects_in_force(px.load_scenario("paper-sine"), [1, 2, 3, 4]) == []
