@@ -189,3 +189,22 @@ def test_warm_start_sinusoid_starts_the_first_restart_at_the_best_sinusoid(probl
         px.synthesize_attack(scn, warm_start=np.zeros(3), **kwargs)
     with pytest.raises(px.AttackError, match="unknown 'cosine'"):
         px.synthesize_attack(scn, warm_start="cosine", **kwargs)
+
+
+def test_the_figures_are_drawn_when_the_found_attack_breaks_the_run(problem, tmp_path):
+    """A found attack whose run broke has fewer samples than the scenario's own run: the
+    figures draw each run on its own times (it crashed the command after a full search)."""
+    import dataclasses as dc
+
+    from phalanx.attack._baselines import Baseline
+    from phalanx.attack._report import write_figures
+    from phalanx.attack._study import ControllerStudy
+
+    found = optimise(problem, OptimiserOptions(iterations=1, restarts=1, seed=2))
+    broken = found.dataset.isel(time=slice(0, -4))
+    base = Baseline("scenario", 0.01, None, "", np.array([0.01]))
+    study = ControllerStudy("secure", dc.replace(found, dataset=broken), base, base, base,
+                            {"found": broken, "best sinusoid": found.dataset,
+                             "scenario": found.dataset})  # fmt: skip
+    paths = write_figures(tmp_path, study)
+    assert [p.name for p in paths] == ["fig_attack.png", "fig_errors.png", "fig_history.png"]

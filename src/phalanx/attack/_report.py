@@ -65,8 +65,9 @@ def write_figures(folder: Path, st: ControllerStudy, fmt: str = "png") -> list[P
     ):
         ax.plot(t, inside_reach(t, np.asarray(jax.vmap(sig)(t)), reach), lw=0.8, label="found")
         ax.axvspan(reach.t_start, reach.t_end, color="C3", alpha=0.06, lw=0)
-        if own is not None:
-            ax.plot(t, own, lw=0.8, ls="--", color="0.4", label="scenario's attack")
+        if own is not None:  # on its own run's times: the found attack's run may have broken
+            ax.plot(ds_own.time.values, own, lw=0.8, ls="--", color="0.4",
+                    label="scenario's attack")  # fmt: skip
         ax.set_ylabel(channel.label, fontsize=8)
     axes[0, 0].legend(loc="upper right", fontsize=7, ncols=2)
     axes[-1, 0].set_xlabel("t [s]")
