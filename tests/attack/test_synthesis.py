@@ -208,3 +208,27 @@ def test_the_figures_are_drawn_when_the_found_attack_breaks_the_run(problem, tmp
                              "scenario": found.dataset})  # fmt: skip
     paths = write_figures(tmp_path, study)
     assert [p.name for p in paths] == ["fig_attack.png", "fig_errors.png", "fig_history.png"]
+
+
+def test_the_ranking_puts_a_formation_that_any_attack_breaks_last():
+    """A controller whose best sinusoid (or an iterate of the search) breaks the formation is
+    not ranked best on its found attack's finite value (it was, on paper-sine at 100 Hz)."""
+    from types import SimpleNamespace as NS
+
+    from phalanx.attack._report import _rank_key, _worst_known
+
+    def study(kind, found, sine_broke=None, iterate_broke=np.nan):
+        history = xr.Dataset({"broke_at": (("restart", "iteration"), [[np.nan, iterate_broke]])})
+        synthesis = NS(value=found, history=history, objective=NS(sense=1.0))
+        return NS(kind=kind, synthesis=synthesis, own=NS(value=0.01),
+                  sinusoid=NS(name="best sinusoid", value=None if sine_broke else 0.05,
+                              broke_at=sine_broke),
+                  random=NS(name="random search", value=0.2, broke_at=None))  # fmt: skip
+
+    holds, sine_breaks = study("a", 0.1), study("b", 0.09, sine_broke=75.2)
+    iterate_breaks = study("c", 0.3, iterate_broke=40.0)
+    assert _worst_known(holds) == ("random search", 0.2, None)
+    assert _worst_known(sine_breaks) == ("best sinusoid", None, 75.2)
+    assert _worst_known(iterate_breaks) == ("an iterate of the search", None, 40.0)
+    ranked = sorted([iterate_breaks, sine_breaks, holds], key=_rank_key)
+    assert [s.kind for s in ranked] == ["a", "b", "c"]

@@ -194,12 +194,23 @@ def report_markdown(
             f"| {row['controller']} | {row['attack']} | {value} | "
             f"{_fmt(row['found / this'], 3)} | {row['detail']} |"
         )
-    lines += ["", "## Ranking under each controller's own worst case", ""]
+    lines += [
+        "",
+        "## Ranking under each controller's worst known attack",
+        "",
+        "The worst of the found attack, the best sinusoid and random search; a formation that "
+        "one of them breaks ranks below every formation that holds (the earlier break lower).",
+        "",
+    ]
     ranked = sorted(studies, key=lambda s: _rank_key(s))
     for k, st in enumerate(ranked, 1):
-        v, own = st.synthesis.value, st.own.value
-        deg = f"{v / own:.2f}x its error under the scenario's attack" if v and own else ""
-        lines.append(f"{k}. {st.kind}: {_fmt(v)} {p.objective.unit} {deg}")
+        name, v, broke = _worst_known(st)
+        own = st.own.value
+        if broke is not None:
+            lines.append(f"{k}. {st.kind}: the formation breaks at {broke:.2f} s ({name})")
+            continue
+        deg = f", {v / own:.2f}x its error under the scenario's attack" if v and own else ""
+        lines.append(f"{k}. {st.kind}: {_fmt(v)} {p.objective.unit} ({name}{deg})")
     lines += ["", "## What the found attack looks like", ""]
     for st in studies:
         prof = attack_profile(st.synthesis, turn)
@@ -225,12 +236,38 @@ def report_markdown(
     return "\n".join(lines) + "\n"
 
 
-def _rank_key(st: ControllerStudy) -> float:
-    v = st.synthesis.value
-    sense = st.synthesis.objective.sense
-    if v is None:
-        return math.inf  # a broken formation ranks last
-    return sense * v
+def _worst_known(st: ControllerStudy) -> tuple[str, float | None, float | None]:
+    """(which attack, its objective, when it broke the formation or None) of the most damaging
+    of the found attack, the best sinusoid and random search."""
+    s = st.synthesis
+    found_broke = _history_break(s.history)
+    candidates = [("found", s.value, None if s.value is not None else found_broke)]
+    if s.value is not None and found_broke is not None:
+        candidates.append(("an iterate of the search", None, found_broke))
+    candidates += [(b.name, b.value, b.broke_at) for b in (st.sinusoid, st.random)]
+    broken = [c for c in candidates if c[2] is not None]
+    if broken:
+        return min(broken, key=lambda c: c[2])
+    held = [c for c in candidates if c[1] is not None]
+    if not held:
+        return candidates[0]
+    return max(held, key=lambda c: s.objective.sense * c[1])
+
+
+def _history_break(history) -> float | None:
+    """The earliest time at which an iterate of the search broke the formation (None: none)."""
+    if "broke_at" not in history:
+        return None
+    t = np.asarray(history.broke_at.values, dtype=float)
+    t = t[np.isfinite(t)]
+    return float(t.min()) if t.size else None
+
+
+def _rank_key(st: ControllerStudy) -> tuple[int, float]:
+    _, v, broke = _worst_known(st)
+    if broke is not None:
+        return (1, -broke)  # a broken formation ranks last, the earliest break lowest
+    return (0, math.inf if v is None else st.synthesis.objective.sense * v)
 
 
 def _basis_text(p) -> str:
