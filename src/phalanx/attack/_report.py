@@ -241,17 +241,19 @@ def _worst_known(st: ControllerStudy) -> tuple[str, float | None, float | None]:
     of the found attack, the best sinusoid and random search."""
     s = st.synthesis
     found_broke = _history_break(s.history)
-    candidates = [("found", s.value, None if s.value is not None else found_broke)]
+    candidates: list[tuple[str, float | None, float | None]] = [
+        ("found", s.value, None if s.value is not None else found_broke)
+    ]
     if s.value is not None and found_broke is not None:
         candidates.append(("an iterate of the search", None, found_broke))
     candidates += [(b.name, b.value, b.broke_at) for b in (st.sinusoid, st.random)]
-    broken = [c for c in candidates if c[2] is not None]
+    broken = [(t, c) for c in candidates if (t := c[2]) is not None]
     if broken:
-        return min(broken, key=lambda c: c[2])
-    held = [c for c in candidates if c[1] is not None]
+        return min(broken, key=lambda tc: tc[0])[1]
+    held = [(v, c) for c in candidates if (v := c[1]) is not None]
     if not held:
         return candidates[0]
-    return max(held, key=lambda c: s.objective.sense * c[1])
+    return max(held, key=lambda vc: s.objective.sense * vc[0])[1]
 
 
 def _history_break(history) -> float | None:
