@@ -130,7 +130,8 @@ def test_the_command_writes_a_replayable_attack(tmp_path):
     html = runner.invoke(app, ["report", str(out), "-q"])
     assert html.exit_code == 0, html.output
     page = (out / "report.html").read_text()
-    for name in ("secure: found", "secure: best sinusoid", "secure: scenario", "worst-case"):
+    for name in ("secure: found", "secure: best sinusoid", "secure: scenario", "worst-case",
+                 "secure, found (synthesis): ", "secure, best sinusoid: "):  # fmt: skip
         assert name in page, name
     (out / "secure" / "scenario.nc").unlink()
     older = runner.invoke(app, ["report", str(out), "-q"])

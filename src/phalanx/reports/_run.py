@@ -303,8 +303,8 @@ def attack_report(folder: Path, out: Path, source: str, window=None) -> Path:
         frame = metrics_frame(results, window=window)
     table = markdown.split("## The found attack against the baselines")[-1].split("\n## ")[0]
     rows = [line.strip("| ").split(" | ") for line in table.splitlines() if line.startswith("| ")]
-    findings = [
-        f"{r[0]}, {r[1]}: {r[2]} (found / this: {r[3]})" for r in rows[2:] if len(r) >= 4
-    ]  # rows[0] the header, rows[1] its rule
+    findings = [  # the table's rows but its header (its rule starts "|---")
+        f"{r[0]}, {r[1]}: {r[2]} (found / this: {r[3]})" for r in rows[1:] if len(r) >= 4
+    ]
     return compare_report(results, frame, markdown, out, source,
                           title="worst-case attacks", findings=findings)  # fmt: skip
