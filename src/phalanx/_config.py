@@ -166,6 +166,12 @@ def exit_process(code: int | str | None = 0) -> NoReturn:
     else:
         print(code, file=sys.stderr)
         status = 1
+    # JAX's own exit handler tears the XLA runtime down (clear_backends). Under a computation
+    # still in flight, as when Ctrl-C interrupts a run's first chunk, that crashed the process
+    # (SIGSEGV) after its last line; the operating system reclaims the runtime anyway.
+    clean_up = getattr(sys.modules.get("jax._src.api"), "clean_up", None)
+    if clean_up is not None:
+        atexit.unregister(clean_up)
     try:
         atexit._run_exitfuncs()
     finally:
