@@ -100,13 +100,12 @@ def _packet_attacks(scn: Scenario) -> str | None:
 def effects_in_force(scn: Scenario, followers: list[int]) -> list[str]:
     """One phrase per effect beyond the ideal loop (an empty list: none), in the order the
     loop meets them: sensors, network, packet attacks, motors, the controllers' phases."""
-    if scn.sim.control_rate is None:
-        return []
+    # sensors, the network and packet attacks need sim.control_rate; motors act on either loop
     parts = [_sensors(scn, followers), _network(scn), _packet_attacks(scn),
              _motors(scn, followers)]  # fmt: skip
     offsets = [r.id for r in scn.robots if r.control_offset]
-    if scn.sim.control_offsets == "staggered":
+    if scn.sim.control_rate is not None and scn.sim.control_offsets == "staggered":
         parts.append("controllers staggered over the period")
-    elif offsets:
+    elif scn.sim.control_rate is not None and offsets:
         parts.append(f"own control offsets ({_robots(offsets)})")
     return [p for p in parts if p]
