@@ -115,5 +115,9 @@ def test_every_effect_in_force_is_named_with_its_numbers():
                        "replay 0.5 s old on 1 -> 3 in [3, 4) s")  # fmt: skip
     assert said[3] == "controllers staggered over the period"
     assert effects_in_force(px.load_scenario("paper-sine"), [1, 2, 3, 4]) == []
+    noise_only = px.load_scenario(
+        "paper-sine", ["sim.control_rate=100", "sensors={noise={l=0.02}}"]
+    )
+    assert effects_in_force(noise_only, [1, 2, 3, 4]) == ["sensors: noise l 0.02 m"]
     continuous = px.load_scenario("paper-sine", ["actuators.torque_limit=90"])  # no control_rate
     assert effects_in_force(continuous, [1, 2, 3, 4]) == ["motors: torque limit 90 N m"]

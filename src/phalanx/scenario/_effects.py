@@ -24,38 +24,37 @@ def _grouped(values: dict[int, str]) -> str:
     return ", ".join(f"{text} ({_robots(ids)})" for text, ids in groups.items())
 
 
-def _sensors(scn: Scenario, followers: list[int]) -> str | None:
+def _per_follower(scn: Scenario, followers: list[int], key: str, describe) -> str | None:
+    """`describe` of each follower's merged [sensors] or [actuators] table, equal ones grouped
+    (None: no follower has anything to say)."""
     per: dict[int, str] = {}
     for rid in followers:
-        spec = scn.hardware_for(rid, "sensors")
-        if spec is None:
-            continue
-        noise, quantum, counts = spec.values("noise"), spec.values("quantum"), spec.counts()
-        channels = list(zip(SENSOR_CHANNELS, noise, quantum, strict=True))
-        parts = [f"{c} {n:g} {UNITS[c]}" for c, n, _ in channels if n]
-        text = "noise " + ", ".join(parts) if parts else ""
-        steps = [f"{c} {q:.3g} {UNITS[c]}" for c, _, q in channels if q]
-        text += ("; " if text else "") + ("quantised " + ", ".join(steps) if steps else "")
-        text += ("; " if text else "") + (f"encoders {counts} counts/rev" if counts else "")
-        if text:
+        spec = scn.hardware_for(rid, key)
+        if spec is not None and (text := describe(spec)):
             per[rid] = text
-    return f"sensors: {_grouped(per)}" if per else None
+    return _grouped(per) if per else None
 
 
-def _motors(scn: Scenario, followers: list[int]) -> str | None:
-    per: dict[int, str] = {}
-    for rid in followers:
-        spec = scn.hardware_for(rid, "actuators")
-        if spec is None:
-            continue
-        parts = []
-        if spec.torque_limit is not None:
-            parts.append(f"torque limit {spec.torque_limit:g} N m")
-        if spec.motor_lag is not None:
-            parts.append(f"lag {spec.motor_lag * 1e3:g} ms")
-        if parts:
-            per[rid] = ", ".join(parts)
-    return f"motors: {_grouped(per)}" if per else None
+def _sensors_text(spec) -> str:
+    channels = list(zip(SENSOR_CHANNELS, spec.values("noise"), spec.values("quantum"), strict=True))
+    noise = [f"{c} {n:g} {UNITS[c]}" for c, n, _ in channels if n]
+    steps = [f"{c} {q:.3g} {UNITS[c]}" for c, _, q in channels if q]
+    counts = spec.counts()
+    phrases = [
+        "noise " + ", ".join(noise) if noise else "",
+        "quantised " + ", ".join(steps) if steps else "",
+        f"encoders {counts} counts/rev" if counts else "",
+    ]
+    return "; ".join(p for p in phrases if p)
+
+
+def _motors_text(spec) -> str:
+    parts = []
+    if spec.torque_limit is not None:
+        parts.append(f"torque limit {spec.torque_limit:g} N m")
+    if spec.motor_lag is not None:
+        parts.append(f"lag {spec.motor_lag * 1e3:g} ms")
+    return ", ".join(parts)
 
 
 def _link_text(options: LinkOptions) -> str:
@@ -101,8 +100,10 @@ def effects_in_force(scn: Scenario, followers: list[int]) -> list[str]:
     """One phrase per effect beyond the ideal loop (an empty list: none), in the order the
     loop meets them: sensors, network, packet attacks, motors, the controllers' phases."""
     # sensors, the network and packet attacks need sim.control_rate; motors act on either loop
-    parts = [_sensors(scn, followers), _network(scn), _packet_attacks(scn),
-             _motors(scn, followers)]  # fmt: skip
+    sensors = _per_follower(scn, followers, "sensors", _sensors_text)
+    motors = _per_follower(scn, followers, "actuators", _motors_text)
+    parts = [sensors and f"sensors: {sensors}", _network(scn), _packet_attacks(scn),
+             motors and f"motors: {motors}"]  # fmt: skip
     offsets = [r.id for r in scn.robots if r.control_offset]
     if scn.sim.control_rate is not None and scn.sim.control_offsets == "staggered":
         parts.append("controllers staggered over the period")

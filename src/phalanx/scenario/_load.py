@@ -395,16 +395,16 @@ def _resolve_sensor_presets(scn: Scenario, data: dict) -> bool:
     encoder count is left to its preset when a robot names a preset of its own: that robot's
     'no encoders' could not be written as a number."""
     base = data.get("sensors")
-    own = [(k, r["sensors"]) for k, r in enumerate(data["robots"]) if r.get("sensors")]
-    if base is None and not any("preset" in t for _, t in own):
+    own_presets = [(k, r["sensors"]) for k, r in enumerate(data["robots"])
+                   if "preset" in r.get("sensors", {})]  # fmt: skip
+    if base is None and not own_presets:
         return False
     given = dict(base or {})
-    for k, table in own:
-        if "preset" in table:
-            data["robots"][k]["sensors"] = _filled(table, table["preset"], given)
+    for k, table in own_presets:
+        data["robots"][k]["sensors"] = _filled(table, table["preset"], given)
     if base is not None:
         filled = _filled(base, base.get("preset", "ideal"))
-        if any("preset" in t for _, t in own) and "encoder_counts" not in base:
+        if own_presets and "encoder_counts" not in base:
             filled.pop("encoder_counts", None)
         data["sensors"] = filled
     return True
