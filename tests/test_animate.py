@@ -17,7 +17,7 @@ from typer.testing import CliRunner
 from phalanx import AnimationError
 from phalanx.cli._commands import app
 from phalanx.io import _animate as anim
-from phalanx.io._results import save
+from phalanx.io._results import attacked_links, save
 
 
 def synthetic_result(n: int = 31) -> xr.Dataset:
@@ -48,9 +48,19 @@ def synthetic_result(n: int = 31) -> xr.Dataset:
 
 
 def test_attacked_flags_follow_the_attack():
-    flags = anim.attacked(synthetic_result())
+    flags = attacked_links(synthetic_result())
     assert not flags[:, 0].any()
     assert flags[:, 1].sum() == 21  # t = 1.0, 1.1, ..., 3.0
+
+
+def test_a_denial_of_service_window_marks_the_link_attacked_without_false_data():
+    ds = synthetic_result()
+    ds["attack_v"] = ds.attack_v * 0.0
+    dos = np.zeros(ds.attack_v.shape)
+    dos[5:8, 1] = 1.0
+    ds["dos"] = (ds.attack_v.dims, dos)
+    flags = attacked_links(ds)
+    assert flags[:, 1].sum() == 3 and not flags[:, 0].any()
 
 
 @pytest.mark.parametrize(("every", "frames"), [pytest.param(1, 31, marks=pytest.mark.slow), (4, 8)])

@@ -93,3 +93,18 @@ def test_results_guide_loading_prints_what_it_shows(tmp_path, monkeypatch, capsy
     exec(code, {})
     printed = [line.rstrip() for line in capsys.readouterr().out.splitlines()]
     assert printed == shown.splitlines()  # pandas pads the index header with spaces
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("page", ["hardware.md"])
+def test_guide_code_blocks_run_as_written(page, tmp_path, monkeypatch):
+    """Every code block of a guide page runs, in order, in one namespace."""
+    blocks = _python_blocks((DOCS / page).read_text())
+    assert blocks
+    monkeypatch.chdir(tmp_path)
+    namespace: dict = {"__name__": "__docs__"}
+    for k, block in enumerate(blocks):
+        try:
+            exec(compile(block, f"docs/{page} block {k + 1}", "exec"), namespace)
+        except Exception as exc:  # name the block that failed
+            raise AssertionError(f"docs/{page}, code block {k + 1}: {exc!r}") from exc

@@ -102,10 +102,14 @@ def test_a_delay_shifts_what_the_receiver_gets_by_exactly_the_delay():
     followers = list(built.follower_ids)
     leaders = [built.robot_ids[k] for k in built.loop.leaders]
     leader_v = np.stack([ds.v.sel(robot=lead).values for lead in leaders], -1)
-    sent_v = leader_v + ds.attack_v.sel(robot=followers).values
+    sent_v = leader_v + ds.attack_sent_v.sel(robot=followers).values
     got_v = ds.received_v.sel(robot=followers).values
     np.testing.assert_allclose(got_v[5:], sent_v[:-5], rtol=0, atol=1e-12)
     np.testing.assert_allclose(got_v[:5], np.broadcast_to(sent_v[0], got_v[:5].shape), atol=1e-12)
+    # attack_v is the false data that arrived: the wire's of 50 ms before
+    got_false = ds.attack_v.sel(robot=followers).values
+    wire = ds.attack_sent_v.sel(robot=followers).values
+    np.testing.assert_allclose(got_false[5:], wire[:-5], rtol=0, atol=1e-12)
 
 
 def test_staggered_followers_sample_at_their_own_instants():

@@ -31,8 +31,8 @@ from PIL import Image
 from .._errors import AnimationError
 from .._progress import Progress, run_bar
 from ._atomic import OutputError, atomic_file, atomic_path, reason
+from ._results import attacked_links
 
-ATTACK_VARS = ("attack_theta", "attack_v", "attack_w")
 MARGIN = 0.08  # of the larger extent, around every pose: room for bodies and id labels
 BODY = 0.03  # body (triangle) length, of the larger extent
 WIDTH = 6.4  # in, figure width; the height follows the aspect of the limits
@@ -49,16 +49,6 @@ def triangle(x: float, y: float, theta: float, size: float) -> np.ndarray:
 def frame_indices(n_samples: int, every: int) -> np.ndarray:
     """The sample indices drawn: 0, every, 2 every, ... (< n_samples)."""
     return np.arange(0, n_samples, every)
-
-
-def attacked(ds: xr.Dataset) -> np.ndarray:
-    """(time, robot) bool: the follower's incoming link carries a nonzero attack."""
-    flags = np.zeros((ds.sizes["time"], ds.sizes["robot"]), dtype=bool)
-    for v in ATTACK_VARS:
-        if v in ds:
-            a = ds[v].transpose("time", "robot").values
-            flags |= np.nan_to_num(np.abs(a)) > 0
-    return flags
 
 
 class Animation(NamedTuple):
@@ -81,7 +71,8 @@ class Poses(NamedTuple):
 def poses(ds: xr.Dataset) -> Poses:
     x, y, th = (ds[v].transpose("time", "robot").values for v in ("x", "y", "theta"))
     d = np.nan_to_num(ds.sensor_offset.values)
-    return Poses(ds.time.values, x, y, th, x + d * np.cos(th), y + d * np.sin(th), attacked(ds))
+    sensor_x, sensor_y = x + d * np.cos(th), y + d * np.sin(th)
+    return Poses(ds.time.values, x, y, th, sensor_x, sensor_y, attacked_links(ds))
 
 
 def frame_limits(p: Poses, margin: float = MARGIN) -> tuple[float, float, float, float]:

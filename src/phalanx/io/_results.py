@@ -82,6 +82,21 @@ def solver_name(built) -> str:
     return f"sampled-data control at {rate:g} Hz, {bodies}"
 
 
+ATTACK_VARS = ("attack_theta", "attack_v", "attack_w")  # false data as received, eq. (5)
+LINK_ATTACK_FLAGS = ("dos", "replay")  # packet attacks: 1 while their window is open
+
+
+def attacked_links(ds: xr.Dataset) -> np.ndarray:
+    """(time, robot) bool: the follower's incoming link is attacked there: the data it holds
+    carries false data, or a denial-of-service or replay window is open on the link."""
+    flags = np.zeros((ds.sizes["time"], ds.sizes["robot"]), dtype=bool)
+    for name in (*ATTACK_VARS, *LINK_ATTACK_FLAGS):
+        if name in ds:
+            a = ds[name].transpose("time", "robot").values
+            flags |= np.nan_to_num(np.abs(a)) > 0
+    return flags
+
+
 def to_dataset(built: BuiltScenario, traj: Trajectory) -> xr.Dataset:
     """The Result of a run as a labelled Dataset (see docs/results.md)."""
     from .._disturbances import WHEELS

@@ -47,14 +47,42 @@ VARIABLES: tuple[Variable, ...] = (
     Variable("a_hat_w", "controller.a_hat", 1, R, "rad/s",
              "estimate of the bound on the omega attack, eq. (18)"),
     Variable("attack_theta", "attack", 0, R, "rad",
-             "false data added to the received leader heading"),
-    Variable("attack_v", "attack", 1, R, "m/s",
-             "false data added to the received leader v, eq. (5)"),
+             "false data in the leader heading as received"),
+    Variable("attack_v", "attack", 1, R, "m/s", "false data in the leader v as received, eq. (5)"),
     Variable("attack_w", "attack", 2, R, "rad/s",
-             "false data added to the received leader omega, eq. (5)"),
+             "false data in the leader omega as received, eq. (5)"),
     Variable("received_theta", "received", 0, R, "rad", "leader heading as received"),
     Variable("received_v", "received", 1, R, "m/s", "leader v as received, eq. (5)"),
     Variable("received_w", "received", 2, R, "rad/s", "leader omega as received, eq. (5)"),
+    Variable("measured_l", "measured", 0, R, "m",
+             "l as the follower's sensor measured it at its last sample", optional=True),
+    Variable("measured_phi", "measured", 1, R, "rad",
+             "phi as the follower's sensor measured it at its last sample", optional=True),
+    Variable("measured_theta", "measured", 2, R, "rad",
+             "own heading as the follower measured it at its last sample", optional=True),
+    Variable("measured_v", "measured", 3, R, "m/s",
+             "own v as the follower measured it at its last sample", optional=True),
+    Variable("measured_w", "measured", 4, R, "rad/s",
+             "own omega as the follower measured it at its last sample", optional=True),
+    Variable("packet_age", "link.age", None, R, "s",
+             "age of the leader packet the controller last used", optional=True),
+    Variable("packets_sent", "link.sent", None, R, "1",
+             "packets broadcast on the follower's incoming link so far", optional=True),
+    Variable("packets_lost", "link.lost", None, R, "1",
+             "packets lost on the follower's incoming link so far (loss or denial of service)",
+             optional=True),
+    Variable("dos", "link.dos", None, R, "1",
+             "1 while a denial-of-service window is open on the incoming link, else 0",
+             optional=True),
+    Variable("replay", "link.replay", None, R, "1",
+             "1 while a replay window is open on the incoming link, else 0", optional=True),
+    Variable("attack_sent_theta", "link.attack_sent", 0, R, "rad",
+             "false data the attacker puts in the leader heading on the link", optional=True),
+    Variable("attack_sent_v", "link.attack_sent", 1, R, "m/s",
+             "false data the attacker puts in the leader v on the link, eq. (5)", optional=True),
+    Variable("attack_sent_w", "link.attack_sent", 2, R, "rad/s",
+             "false data the attacker puts in the leader omega on the link, eq. (5)",
+             optional=True),
     Variable("tau", "tau", None, W, "N m", "wheel torques (right, left) commanded, eq. (23)"),
     Variable("tau_applied", "tau_applied", None, W, "N m",
              "wheel torques reaching the wheels after the torque limit and motor lag",
@@ -76,8 +104,11 @@ VARIABLES: tuple[Variable, ...] = (
 
 
 def field_of(record, source: str):
-    """The (time, ...) array of `record` at a dotted `source`."""
+    """The (time, ...) array of `record` at a dotted `source` (None where a part is None: the
+    run has no such record)."""
     value = record
     for part in source.split("."):
+        if value is None:
+            return None
         value = getattr(value, part)
     return value

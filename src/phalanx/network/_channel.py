@@ -56,13 +56,18 @@ class LinkState(NamedTuple):
     sent: Array  # (P, F) send times of the packets in flight (ring buffer of P slots)
     arrives: Array  # (P, F)
     content: Array  # (P, F, 3)
+    false: Array  # (P, F, 3) the false data of eq. (5) in each packet (0 in a replayed one)
+    stamp: Array  # (P, F) when each packet's data was the leader's (a replayed one: earlier)
     delivered: Array  # (P, F) bool: not lost (still to be looked at)
     history_time: Array  # (H, F) send times of the leader's clean packets (for replay)
     history: Array  # (H, F, 3)
     n_sent: Array  # (F,) int: packets sent so far
+    n_lost: Array  # (F,) int: of them lost (the loss model or a denial of service)
     bad: Array  # (F,) bool: the Gilbert-Elliott chain is in its bad state
     held: Array  # (F, 3) what the receiver holds
-    held_time: Array  # (F,) when that was sent
+    held_time: Array  # (F,) when that was sent (-inf: the packet of t = 0)
+    held_false: Array  # (F, 3) the false data in it
+    held_stamp: Array  # (F,) when its data was the leader's (0: the packet of t = 0)
 
 
 class Network(eqx.Module):
@@ -88,13 +93,18 @@ class Network(eqx.Module):
             sent=never,
             arrives=jnp.full((self.in_flight, n), jnp.inf),
             content=jnp.zeros((self.in_flight, n, 3)),
+            false=jnp.zeros((self.in_flight, n, 3)),
+            stamp=jnp.zeros((self.in_flight, n)),
             delivered=jnp.zeros((self.in_flight, n), bool),
             history_time=jnp.full((self.kept, n), -jnp.inf),
             history=jnp.broadcast_to(first, (self.kept, n, 3)),
             n_sent=jnp.zeros(n, int),
+            n_lost=jnp.zeros(n, int),
             bad=jnp.zeros(n, bool),
             held=first,
             held_time=jnp.full(n, -jnp.inf),
+            held_false=jnp.zeros((n, 3)),
+            held_stamp=jnp.zeros(n),
         )
 
     def send(
@@ -112,7 +122,7 @@ class Network(eqx.Module):
             jnp.where(due[:, None], clean, s.history[slot_h, links])
         )
         replaying, lag = self.replay.active(t, n)
-        old = _latest_before(history_time, history, t - lag)
+        old, old_time = _latest_before(history_time, history, t - lag)
         content = jnp.where(replaying[:, None], old, clean + attack)
         u_chain, u_loss, u_jitter = jax.random.uniform(key, (3, n), dtype=t.dtype)
         bad = jnp.where(s.bad, u_chain >= self.p_good, u_chain < self.p_bad)
@@ -127,10 +137,13 @@ class Network(eqx.Module):
             sent=put(s.sent, jnp.broadcast_to(t, (n,))),
             arrives=put(s.arrives, t + self.delay + self.jitter * u_jitter),
             content=put(s.content, content),
+            false=put(s.false, jnp.where(replaying[:, None], 0.0, attack)),
+            stamp=put(s.stamp, jnp.where(replaying, old_time, t)),
             delivered=put(s.delivered, ~lost),
             history_time=history_time,
             history=history,
             n_sent=s.n_sent + due.astype(int),
+            n_lost=s.n_lost + (due & lost).astype(int),
             bad=bad,
         )
 
@@ -144,13 +157,21 @@ class Network(eqx.Module):
         return s._replace(
             held=jnp.where(take[:, None], s.content[newest, links], s.held),
             held_time=jnp.where(take, s.sent[newest, links], s.held_time),
+            held_false=jnp.where(take[:, None], s.false[newest, links], s.held_false),
+            held_stamp=jnp.where(take, s.stamp[newest, links], s.held_stamp),
         )
 
+    def open_windows(self, t: Array, n_links: int) -> tuple[Array, Array]:
+        """((F,) a denial-of-service window is open on the link at t, (F,) a replay one)."""
+        return self.dos.active(t, n_links)[0], self.replay.active(t, n_links)[0]
 
-def _latest_before(times: Array, values: Array, t: Array) -> Array:
-    """(F, 3) per link the value whose time is the latest <= t (the oldest kept if none is)."""
+
+def _latest_before(times: Array, values: Array, t: Array) -> tuple[Array, Array]:
+    """((F, 3) per link the value whose time is the latest <= t (the oldest kept if none is),
+    (F,) that time (0 for the packet of t = 0, which has none)."""
     ok = times <= t[None, :] + 1e-9
     latest = jnp.argmax(jnp.where(ok, times, -jnp.inf), axis=0)
     oldest = jnp.argmin(jnp.where(jnp.isfinite(times), times, jnp.inf), axis=0)
     pick = jnp.where(jnp.any(ok, axis=0), latest, oldest)
-    return values[pick, jnp.arange(values.shape[1])]
+    links = jnp.arange(values.shape[1])
+    return values[pick, links], jnp.maximum(times[pick, links], 0.0)

@@ -18,6 +18,7 @@ from typing import NamedTuple
 import numpy as np
 import xarray as xr
 
+from ..io._results import attacked_links
 from ._page import decimate, typed
 
 ROBOT_COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2",
@@ -189,20 +190,15 @@ class _Plane(NamedTuple):
     theta: np.ndarray
     robots: list[int]
     leaders: list[int]  # index of each robot's leader, -1 for the root
-    attacked: np.ndarray  # (time, robot): the follower's received data is falsified
+    attacked: np.ndarray  # (time, robot): the follower's link is attacked (io.attacked_links)
 
 
 def _plane(ds: xr.Dataset) -> _Plane:
     robots = [int(r) for r in ds.robot.values]
     where = {r: i for i, r in enumerate(robots)}
     leaders = [where.get(int(lead), -1) if lead >= 0 else -1 for lead in ds.leader.values]
-    attacked = np.zeros((ds.sizes["time"], len(robots)), bool)
-    for name in ("attack_theta", "attack_v", "attack_w"):
-        if name in ds:
-            a = ds[name].values
-            attacked |= np.isfinite(a) & (a != 0.0)
     return _Plane(ds.time.values, ds.x.values, ds.y.values, ds.theta.values, robots, leaders,
-                  attacked)  # fmt: skip
+                  attacked_links(ds))  # fmt: skip
 
 
 def _index(ds: xr.Dataset, robot: int) -> int:

@@ -100,8 +100,9 @@ def _plot_sections(groups: Sequence[tuple[str, xr.Dataset]]) -> tuple[list[dict]
         section("plane", "Formation in the plane", figures=["formation"], note=True, paragraphs=[
             "Drag the slider or press play: robots are triangles pointing along their heading "
             "(black: the root leader), leader-follower links are grey, red while the follower's "
-            "received leader data is attacked; trails show the last 5 s, faint lines the whole "
-            "path. Slider steps are stored samples."]),
+            "link is attacked (false data in what it received, or a denial-of-service or "
+            "replay window open); trails show the last 5 s, faint lines the whole path. Slider "
+            "steps are stored samples."]),
         section("series", "Time series", figures=["timeseries"], note=True, paragraphs=[
             "All panels share one time axis: zoom in one and the others follow; the dotted line "
             "follows the slider above. Solid / dashed tell the two signals of a panel apart. "

@@ -62,6 +62,21 @@ class Record(NamedTuple):
     attack: Array  # (F, 3) theta, v, omega
     received: Array  # (F, 3)
     tau_applied: Array | None = None  # (F, 2) at the wheels, after limit and lag; None: = tau
+    measured: Array | None = None  # (F, 5) l, phi, theta, v, omega as the sensors gave them at
+    # the follower's last sample (hardware/_sensors.CHANNELS); None: exact sensors
+    link: LinkRecord | None = None  # the network's side of each follower's link; None: none
+
+
+class LinkRecord(NamedTuple):
+    """What happened on each follower's incoming link (network/_channel.py), at an output time."""
+
+    age: Array  # (F,) [s] how old the packet the controller last used is (t - its send time)
+    sent: Array  # (F,) packets broadcast on the link so far
+    lost: Array  # (F,) of them lost (the loss model or a denial of service)
+    dos: Array  # (F,) 1.0 while a denial-of-service window is open, else 0.0
+    replay: Array  # (F,) 1.0 while a replay window is open, else 0.0
+    attack_sent: Array  # (F, 3) the false data the attacker puts on the link now (eq. 5);
+    # it reaches the follower only in a packet that is delivered
 
 
 class Snapshot(NamedTuple):
@@ -78,11 +93,14 @@ class Snapshot(NamedTuple):
 
 
 def record_of(loop: ClosedLoop, t: Array, truth: Snapshot, signals: ControllerSignals,
-              tau: Array, received: Array, motors: Array | None) -> Record:  # fmt: skip
+              tau: Array, received: Array, motors: Array | None, attack: Array | None = None,
+              measured: Array | None = None, link: LinkRecord | None = None) -> Record:  # fmt: skip
     """The recorded sample at `t`, the one place every engine builds it: the true poses,
     geometry and errors of `truth`, the controllers' `signals`, the torque command `tau`, with
     actuators the torque that reaches the wheels (the `motors`' state), and what the
-    controllers used as `received` (NaN torques on a velocity plant: none acts)."""
+    controllers used as `received` with the false data in it, `attack` (None: the false data
+    of `truth`, sent and received at t). A sampled loop adds what its sensors `measured` and
+    its network's `link` (NaN torques on a velocity plant: none acts)."""
     tau_d = loop.disturbances(t)
     applied = None if loop.actuators is None else loop.applied_torque(tau, motors)
     torque_input = loop.torque_input()
@@ -105,9 +123,11 @@ def record_of(loop: ClosedLoop, t: Array, truth: Snapshot, signals: ControllerSi
         controller=signals,
         tau=tau,
         tau_d=tau_d,
-        attack=truth.attack,
+        attack=truth.attack if attack is None else attack,
         received=received,
         tau_applied=applied,
+        measured=measured,
+        link=link,
     )
 
 

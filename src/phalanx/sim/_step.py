@@ -41,7 +41,7 @@ from ..control._base import ControllerSignals, FollowerController, Measurement
 from ..hardware._sensors import Sensors
 from ..network._channel import LinkState, Network
 from ..robots._kinematics import unicycle_rates
-from ._closed_loop import ClosedLoop, FleetState, Record, Snapshot, record_of
+from ._closed_loop import ClosedLoop, FleetState, LinkRecord, Record, Snapshot, record_of
 from ._driver import Failure
 from ._simulate import ChunkOutput, Guards, diagnose, violations_of
 from ._solvers import FIXED_SOLVERS
@@ -104,7 +104,7 @@ class StepState(NamedTuple):
     y: FleetState  # plants, controller states (as of their last sample), motors
     tau: Array  # (F, 2) the held commands (wheel torques)
     signals: ControllerSignals  # leaves (F, ...): of each follower's last sample
-    received: Array  # (F, 3) what each controller used at its last sample
+    used: Used  # what each controller used at its last sample
     angles: Array | None  # (F, 2) wheel angles (encoders)
     counts: Array | None  # (F, 2) the encoders' readings at each follower's last sample
     net: LinkState | None
@@ -113,12 +113,24 @@ class StepState(NamedTuple):
     y_failed: FleetState  # the state there
 
 
+class Used(NamedTuple):
+    """What each follower's controller used at its last sample (F rows each), for the record."""
+
+    received: Array  # (F, 3) the leader's (theta, v, omega) as received
+    attack: Array  # (F, 3) the false data in it
+    sent: Array  # (F,) [s] when the data in it was the leader's
+    measured: Array  # (F, 5) its measurement, hardware/_sensors.CHANNELS
+
+
 class Sensed(NamedTuple):
     """What an event's instant gives the followers before they act (F rows each)."""
 
     measurement: Measurement  # as the sensors return it (noise, quantisation, encoders)
     received: Array  # (F, 3) what the network delivered
     truth: Snapshot  # the fleet's true state there, for the record
+    attack: Array  # (F, 3) the false data in `received`
+    sent: Array  # (F,) [s] when the data in `received` was the leader's (a replayed packet's:
+    # earlier than its sending)
 
 
 class ControlOutput(NamedTuple):
@@ -165,13 +177,15 @@ def sense(loop: ClosedLoop, hw: Hardware, guards: Guards, carry: StepState, ev):
     first = violated & ~carry.failed
     key = jax.random.fold_in(hw.key, number)
     net = carry.net
+    attack, sent = snap.attack, jnp.broadcast_to(t, snap.attack.shape[:1])
     if hw.network is not None:
         assert net is not None and m.oracle is not None  # a network carries a link state
         due = broadcast & (period % hw.network.every == 0)
         net = hw.network.send(net, t, due, m.oracle.transmitted, snap.attack,
                               jax.random.fold_in(key, 1))  # fmt: skip
         net = hw.network.receive(net, t)
-        received = net.held
+        received, attack = net.held, net.held_false
+        sent = net.held_stamp
     counts, encoder_velocity = carry.counts, None
     if carry.angles is not None:
         assert hw.sensors is not None and hw.sensors.encoders is not None  # angles: encoders
@@ -188,7 +202,7 @@ def sense(loop: ClosedLoop, hw: Hardware, guards: Guards, carry: StepState, ev):
         failed_at=jnp.where(first, t, carry.failed_at),
         y_failed=_tree_where(first, y, carry.y_failed),
     )
-    return carry, Sensed(m, received, snap)
+    return carry, Sensed(m, received, snap, attack, sent)
 
 
 # ---------------------------------------------------------------------------------- control
@@ -235,11 +249,37 @@ def control(loop: ClosedLoop, hw: Hardware, stepping: Stepping, carry: StepState
     )
     tau = rows_where(due, tau_new, carry.tau)
     signals = rows_where(due, sig_new, carry.signals)
-    used = rows_where(due, sensed.received, carry.received)
-    record = record_of(loop, t, sensed.truth, signals, tau, used, y.motors)
+    now = Used(sensed.received, sensed.attack, sensed.sent, measured_channels(sensed.measurement))
+    used = rows_where(due, now, carry.used)
+    link = None if hw.network is None else link_record(hw, carry, t, used, sensed.truth.attack)
+    measured = None if hw.sensors is None else used.measured
+    record = record_of(loop, t, sensed.truth, signals, tau, used.received, y.motors, used.attack,
+                       measured, link)  # fmt: skip
     y = FleetState(y.leader_pose, y.plants, ctrl, y.motors)
-    carry = carry._replace(y=y, tau=tau, signals=signals, received=used)
+    carry = carry._replace(y=y, tau=tau, signals=signals, used=used)
     return carry, record
+
+
+def measured_channels(m: Measurement) -> Array:
+    """(F, 5) a measurement's l, phi, theta, v, omega (hardware/_sensors.CHANNELS)."""
+    return jnp.stack([m.l, m.phi, m.theta, m.velocity[:, 0], m.velocity[:, 1]], -1)
+
+
+def link_record(hw: Hardware, carry: StepState, t: Array, used: Used,
+                attack: Array) -> LinkRecord:  # fmt: skip
+    """The network's record at `t` (after this event's packets were sent and received);
+    `attack` is the false data of eq. (5) on the wire at t."""
+    assert hw.network is not None and carry.net is not None  # a network carries a link state
+    net = carry.net
+    dos, replay = hw.network.open_windows(t, net.held.shape[0])
+    return LinkRecord(
+        age=t - used.sent,
+        sent=net.n_sent.astype(t.dtype),
+        lost=net.n_lost.astype(t.dtype),
+        dos=dos.astype(t.dtype),
+        replay=replay.astype(t.dtype),
+        attack_sent=attack,
+    )
 
 
 # ---------------------------------------------------------------------------------- advance
@@ -478,11 +518,13 @@ def initial_state(loop: ClosedLoop, hw: Hardware, y0: FleetState) -> StepState:
         counts = enc.count(-enc.wheel_speeds(m.velocity) * hw.period)
     assert m.oracle is not None  # the loop's own measurement carries the truth
     net = None if hw.network is None else hw.network.initial_state(m.oracle.transmitted)
+    attack = snap.attack if net is None else net.held_false
+    used = Used(snap.received, attack, jnp.zeros(n_f), measured_channels(m))
     return StepState(
         y=y0,
         tau=jnp.zeros((n_f, 2)),
         signals=signals,
-        received=snap.received,
+        used=used,
         angles=angles,
         counts=counts,
         net=net,
