@@ -62,6 +62,22 @@ def test_fig5_draws_the_limit_and_says_at_the_wheels(limited):
     assert len(solid) == len(dotted) == 4 and max(solid) <= LIMIT < max(dotted)
 
 
+def test_the_comparison_s_torques_are_those_at_the_wheels(limited):
+    from phalanx.io._compare_figures import compare_torques
+
+    ideal = px.simulate(px.load_scenario("paper-sine", SHORT))
+    fig = compare_torques({"limited": limited, "ideal": ideal})
+    assert fig.get_suptitle() == "torques at the wheels"
+    ax = fig.axes[0]  # follower 1, the right wheel
+    lines = [ln for ln in ax.lines if len(ln.get_ydata()) > 2]
+    np.testing.assert_array_equal(
+        lines[0].get_ydata(), limited.tau_applied.sel(robot=1, wheel="right")
+    )
+    np.testing.assert_array_equal(lines[1].get_ydata(), ideal.tau.sel(robot=1, wheel="right"))
+    limits = sorted(ln.get_ydata()[0] for ln in ax.lines if len(ln.get_ydata()) == 2)
+    assert limits == [-LIMIT, LIMIT]  # the limited run's limit, none for the ideal one
+
+
 def test_without_actuators_nothing_is_added():
     ds = px.simulate(px.load_scenario("paper-sine", SHORT))
     assert "tau_applied" not in ds and "torque_limit" not in ds

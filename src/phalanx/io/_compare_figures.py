@@ -10,7 +10,7 @@ written with `write_compare_figures`.
 from __future__ import annotations
 
 import pathlib
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -29,11 +29,13 @@ from ._figures import (
     _new_style,
     save_figure,
     style_context,
+    wheel_torque_name,
 )
 
 COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink")
 LINESTYLES: tuple[LineStyleType, ...] = ("-", "--", "-.", ":")
 Results = Mapping[str, xr.Dataset]
+Variable = str | Callable[[xr.Dataset], str]  # a name, or the name to read in each result
 
 
 def _styles(results: Results) -> dict[str, dict[str, Any]]:
@@ -69,12 +71,13 @@ def _grid_axes(
 
 def _grid(
     results: Results,
-    rows: Sequence[tuple[str, str | None, str]],
+    rows: Sequence[tuple[Variable, str | None, str]],
     title: str,
     ax: Any = None,
     options: FigureOptions | None = None,
 ) -> Figure:
-    """rows: (variable, wheel or None, y label); one column per follower."""
+    """rows: (variable, wheel or None, y label); one column per follower. A wheel row of a
+    result with a torque limit draws +-limit dashed in that controller's colour."""
     opts = options or SCREEN
     first = next(iter(results.values()))
     fol = _followers(first)
@@ -85,10 +88,12 @@ def _grid(
             for r, (var, wheel, ylabel) in enumerate(rows):
                 a = axes[r, c]
                 for name, ds in results.items():
-                    da = ds[var].sel(robot=rid)
+                    da = ds[var if isinstance(var, str) else var(ds)].sel(robot=rid)
                     if wheel is not None:
                         da = da.sel(wheel=wheel)
                     a.plot(ds.time, da, lw=0.9, label=name, **styles[name])
+                    if wheel is not None and "torque_limit" in ds:
+                        _limit_lines(a, float(ds.torque_limit.sel(robot=rid)), styles[name])
                 a.grid(True, alpha=0.3)
                 if r == 0:
                     a.set_title(f"follower {rid} (leader {int(first.leader.sel(robot=rid))})")
@@ -108,13 +113,23 @@ def compare_errors(results: Results, ax=None, *, options: FigureOptions | None =
     return _grid(results, rows, "formation errors", ax, options)
 
 
+def _limit_lines(a: Axes, limit: float, style: dict[str, Any]) -> None:
+    if np.isfinite(limit):
+        for sign in (1.0, -1.0):
+            a.axhline(sign * limit, color=style["color"], ls="--", lw=0.7, alpha=0.8)
+
+
 def compare_torques(results: Results, ax=None, *, options: FigureOptions | None = None) -> Figure:
-    """Wheel torques (right, left) of every follower, one line per controller."""
+    """Wheel torques (right, left) of every follower, one line per controller: what reached
+    the wheels (`tau_applied`, after the torque limit and motor lag) where a result recorded
+    it, else the command, which is then the same; a torque limit dashed."""
+    applied = any("tau_applied" in ds for ds in results.values())
     rows = [
-        ("tau", "right", r"$\tau_{right}$ [N m]"),
-        ("tau", "left", r"$\tau_{left}$ [N m]"),
+        (wheel_torque_name, "right", r"$\tau_{right}$ [N m]"),
+        (wheel_torque_name, "left", r"$\tau_{left}$ [N m]"),
     ]
-    return _grid(results, rows, "control torques", ax, options)
+    title = "torques at the wheels" if applied else "control torques"
+    return _grid(results, rows, title, ax, options)
 
 
 def compare_velocities(
