@@ -16,6 +16,7 @@ nav:
   - Sweeps: sweeps.md
   - When things go wrong: robustness.md
   - Interactive reports: report.md
+  - Foxglove and rerun (export): export.md
   - Equations to code: equations.md
   - Conventions: conventions.md
   - Hardening the secure controller: hardening.md

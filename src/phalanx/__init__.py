@@ -25,6 +25,7 @@ __all__ = [
     "BuiltScenario",
     "Comparison",
     "ControllerSignals",
+    "ExportError",
     "FollowerController",
     "Measurement",
     "MetricWarning",
@@ -57,6 +58,7 @@ __all__ = [
     "controller_kinds",
     "enable_compilation_cache",
     "env",
+    "export",
     "load_scenario",
     "load_sweep",
     "metrics",
@@ -87,6 +89,7 @@ _LAZY = {  # public name -> (private module, name there); imported on first use
     "BuiltScenario": (".scenario._build", "BuiltScenario"),
     "Comparison": (".sweep._compare", "Comparison"),
     "ControllerSignals": (".control._base", "ControllerSignals"),
+    "ExportError": ("._errors", "ExportError"),
     "FollowerController": (".control._base", "FollowerController"),
     "Measurement": (".control._base", "Measurement"),
     "Oracle": (".control._base", "Oracle"),
@@ -115,6 +118,7 @@ _LAZY = {  # public name -> (private module, name there); imported on first use
     "compare": (".sweep._compare", "compare"),
     "controller_kinds": ("._plugins", "controller_kinds"),
     "enable_compilation_cache": ("._config", "enable_compilation_cache"),
+    "export": (".io._export", "export_result"),
     "load_scenario": (".scenario._load", "load_scenario"),
     "load_sweep": (".sweep._spec", "load_sweep"),
     "metrics": (".analysis._metrics", "metrics"),
@@ -179,6 +183,7 @@ if TYPE_CHECKING:
     from ._errors import (
         AnimationError,
         AttackError,
+        ExportError,
         PhalanxError,
         PlotError,
         PluginError,
@@ -206,6 +211,7 @@ if TYPE_CHECKING:
     from .attack._synthesize import AttackSynthesis, synthesize_attack
     from .control._base import ControllerSignals, FollowerController, Measurement, Oracle
     from .io._animate import write_animation as animate
+    from .io._export import export_result as export
     from .io._results import open_result, save
     from .plants._base import Plant
     from .reports import report

@@ -66,6 +66,11 @@ class AnimationError(PhalanxError):
     """An animation that cannot be written (format, missing encoder, empty result)."""
 
 
+class ExportError(PhalanxError):
+    """An export that cannot be done as asked (`phalanx export`): an unknown format, a package
+    of the `export` extra missing, a result without samples."""
+
+
 class PlotError(PhalanxError):
     """A figure that cannot be drawn as asked (e.g. the wrong number of axes)."""
 

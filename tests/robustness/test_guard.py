@@ -164,7 +164,13 @@ def test_main_guards_what_escapes_outside_a_command(monkeypatch, tmp_path, capsy
     def go() -> None:
         raise ValueError("outside every command's guard")
 
+    import phalanx._config as config
+
+    def ends(code):  # the process would end here (os._exit); the test process goes on
+        raise SystemExit(code)
+
     monkeypatch.setattr(commands, "app", bare)
+    monkeypatch.setattr(config, "exit_process", ends)
     monkeypatch.setattr(sys, "argv", ["phalanx"])
     monkeypatch.setenv("XDG_STATE_HOME", str(tmp_path))
     with pytest.raises(SystemExit) as exit_info:

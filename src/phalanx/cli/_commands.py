@@ -1,5 +1,6 @@
 """The `phalanx` command line: run, validate, scenarios, metrics, plot, compare, animate (and
-sweep, sweeps, summary, replay from cli/_sweep.py). A thin layer over the public API: each
+sweep, sweeps, summary, replay from cli/_sweep.py; report, attack and export from their own
+modules). A thin layer over the public API: each
 command reads its arguments, calls `phalanx`'s functions and prints what they return.
 
 Bad input never gives a traceback: a one-line message naming the file, key or value and exit
@@ -683,17 +684,32 @@ def _register_attack_command() -> None:
 _register_attack_command()
 
 
+def _register_export_command() -> None:
+    from ._export import register
+
+    register(app)
+
+
+_register_export_command()
+
+
 def main() -> None:
     """The console script: the app, and the last guard for what escapes typer itself (each
-    command has its own, cli/_common.py: reports_errors)."""
+    command has its own, cli/_common.py: reports_errors). The process then ends without
+    Python's finalization (`exit_process`: its files are closed and its streams flushed by
+    then; tearing JAX and every module down one object at a time took about a second)."""
+    from .._config import exit_process
+
+    code: int | str | None = 0
     try:
         app()
     except SystemExit as exc:
         if exc.code == 128 + signal.SIGINT and not said.error:  # typer's silent exit 130
             fail("interrupted by Ctrl-C (SIGINT) before the command started; nothing was done")
-        raise
+        code = exc.code
     except Exception as exc:
-        sys.exit(internal_error(exc))
+        code = internal_error(exc)
+    exit_process(code)
 
 
 if __name__ == "__main__":
