@@ -203,3 +203,60 @@ def test_a_new_structure_misses_and_still_runs(folder, counters, monkeypatch, tm
         assert counters["export"] == k  # each its own program
         assert len(list(folder.glob("*.jaxexport"))) == k
         _assert_identical(run, _uncached(built, monkeypatch))
+
+
+def test_lapack_is_started_only_for_a_program_that_calls_it(monkeypatch):
+    """Calling an exported program starts jaxlib's LAPACK kernels (importing scipy) only if the
+    program has LAPACK calls; both kinds still compute what they should."""
+    from jax._src.export import _export
+
+    started = []
+    original = _export._ensure_backends_initialized
+
+    def spy(platforms):
+        started.append(platforms)
+        return original(platforms)
+
+    monkeypatch.setattr(_export, "_ensure_backends_initialized", spy)
+    x = jax.numpy.asarray([[2.0, 1.0], [1.0, 3.0]])
+    plain = jax.export.export(jax.jit(lambda a: jax.numpy.sin(a) * 2.0))(x)
+    solving = jax.export.export(jax.jit(jax.numpy.linalg.inv))(x)
+    assert not pc._uses_lapack(plain) and pc._uses_lapack(solving)
+
+    np.testing.assert_allclose(pc._named_call("plain", plain)(x), np.sin(np.asarray(x)) * 2.0)
+    assert started == []
+    np.testing.assert_allclose(pc._named_call("solving", solving)(x) @ x, np.eye(2), atol=1e-12)
+    assert started == [("cpu",)]
+    assert _export._ensure_backends_initialized is spy  # put back after the call
+
+
+FRESH = """
+import sys
+import jax
+jax.config.update("jax_enable_x64", True)
+from phalanx.sim import _program_cache as pc
+exported = jax.export.deserialize(bytearray(open(sys.argv[1], "rb").read()))
+x = jax.numpy.asarray([[2.0, 1.0], [1.0, 3.0]])
+value = float(pc._named_call("f", exported)(x)[0, 0])
+print(pc._uses_lapack(exported), "scipy" in sys.modules, value)
+"""
+
+
+@pytest.mark.parametrize(("fn", "lapack", "value"), [("inv", True, 0.6), ("sin", False, 0.9093)])
+def test_a_new_process_runs_a_stored_program_with_and_without_lapack(tmp_path, fn, lapack, value):
+    """A process that never traced: a LAPACK program starts the kernels (without them it
+    crashes), a program without LAPACK calls runs without importing scipy."""
+    import subprocess
+    import sys
+
+    x = jax.numpy.asarray([[2.0, 1.0], [1.0, 3.0]], dtype=jax.numpy.float64)
+    f = jax.numpy.linalg.inv if fn == "inv" else jax.numpy.sin
+    blob = tmp_path / "program.bin"
+    with jax.enable_x64(True):
+        blob.write_bytes(bytes(jax.export.export(jax.jit(f))(x).serialize()))
+    proc = subprocess.run([sys.executable, "-c", FRESH, str(blob)], capture_output=True,
+                          text=True, timeout=120)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    uses, scipy_loaded, got = proc.stdout.split()
+    assert uses == str(lapack) and scipy_loaded == str(lapack)
+    assert abs(float(got) - value) < 1e-3

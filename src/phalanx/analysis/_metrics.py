@@ -338,6 +338,22 @@ def segment_samples(n: int, rate: float) -> int:
     return min(n, (2 * n) // (k + 1))
 
 
+def welch(x: np.ndarray, rate: float, nseg: int) -> tuple[np.ndarray, np.ndarray]:
+    """(frequencies [Hz], one-sided power spectral density [units^2/Hz]) of `x` along its last
+    axis by Welch's method: periodic Hann segments of `nseg` samples, half-overlapping (the
+    samples after the last whole segment left out), no detrending, the segments' periodograms
+    averaged. scipy.signal.welch(x, rate, "hann", nseg, nseg // 2, detrend=False) to rounding
+    (tests/analysis); written out because importing scipy.signal costs a run 0.5-1 s."""
+    step = nseg - nseg // 2
+    n_segments = (x.shape[-1] - nseg) // step + 1
+    window = 0.5 - 0.5 * np.cos(2.0 * np.pi * np.arange(nseg) / nseg)
+    starts = step * np.arange(n_segments)
+    segments = x[..., starts[:, None] + np.arange(nseg)]  # (..., segment, nseg)
+    power = np.abs(np.fft.rfft(segments * window, axis=-1)) ** 2 / (rate * np.sum(window**2))
+    power[..., 1 : (nseg + 1) // 2] *= 2.0  # one-sided: every bin but 0 and Nyquist twice
+    return np.fft.rfftfreq(nseg, 1.0 / rate), power.mean(-2)
+
+
 def _spectrum(w: xr.DataArray, rest: list[Hashable], dim: str | None):
     """(frequencies [Hz], power spectral density of `w` [units^2/Hz] summed over `dim`, an
     array (*rest, freq)): Welch's method on the signal less its mean over the window, Hann
@@ -351,12 +367,7 @@ def _spectrum(w: xr.DataArray, rest: list[Hashable], dim: str | None):
     x = w.transpose(*rest, *([dim] if dim in w.dims else []), "time").values
     rate = 1.0 / float(np.median(np.diff(w.time.values)))
     nseg = segment_samples(x.shape[-1], rate)
-    from scipy import signal  # here, not at the top: importing it costs 0.5-1.5 s
-
-    freqs, psd = signal.welch(
-        x - x.mean(-1, keepdims=True),
-        fs=rate, window="hann", nperseg=nseg, noverlap=nseg // 2, detrend=False, axis=-1,
-    )  # fmt: skip
+    freqs, psd = welch(x - x.mean(-1, keepdims=True), rate, nseg)
     if dim in w.dims:
         psd = psd.sum(-2)
     return freqs, psd

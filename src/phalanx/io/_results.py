@@ -191,7 +191,7 @@ def to_dataset(built: BuiltScenario, traj: Trajectory) -> xr.Dataset:
 def _compressed(ds: xr.Dataset, significant_bits: int) -> tuple[xr.Dataset, dict]:
     """The Dataset as stored: float data variables bit-rounded (CF 8.4 attributes added)
     unless every bit is kept, and the zlib encoding of every data variable."""
-    out = ds.copy()
+    rounded: dict[str, xr.DataArray] = {}
     encoding: dict[str, dict] = {}
     for name, var in ds.data_vars.items():
         encoding[str(name)] = {"zlib": True, "complevel": ZLIB_LEVEL, "shuffle": True}
@@ -204,7 +204,8 @@ def _compressed(ds: xr.Dataset, significant_bits: int) -> tuple[xr.Dataset, dict
         nsb = min(significant_bits, int(var.attrs.get("quantization_nsb", MANTISSA_BITS)))
         if var.dtype.kind == "f" and nsb < MANTISSA_BITS:
             attrs = {**var.attrs, "quantization": QUANTIZATION, "quantization_nsb": nsb}
-            out[name] = var.copy(data=bitround(var.values, nsb)).assign_attrs(attrs)
+            rounded[str(name)] = var.copy(data=bitround(var.values, nsb)).assign_attrs(attrs)
+    out = ds.assign(rounded)  # one merge: assigning 40 variables one by one took 0.15 s
     if any("quantization" in v.attrs for v in out.data_vars.values()):  # now or when read
         out[QUANTIZATION] = (
             (),

@@ -32,13 +32,14 @@ happens; its XLA compile then hits the persistent compilation cache.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import hashlib
 import importlib
 import os
 import sys
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -213,12 +214,52 @@ def _flat_function(fn: Callable, treedef, static) -> Callable:
 def _named_call(name: str, exported: Any) -> Callable:
     """The exported program, jit-compiled under `name` (XLA's cache files are named after it:
     jit_solve_chunk-..., as for the traced function)."""
+    lapack = _uses_lapack(exported)
 
     def call(*leaves):
         return exported.call(*leaves)
 
     call.__name__ = call.__qualname__ = name
-    return jax.jit(call)
+    compiled = jax.jit(call)
+
+    def run(*leaves):
+        with _lapack_started_only_if(lapack):
+            return compiled(*leaves)
+
+    return run
+
+
+def _uses_lapack(exported: Any) -> bool:
+    """Whether the program calls a kernel that starting jaxlib's LAPACK makes available: the
+    custom-call target names jaxlib registers (lapack_dgetrf_ffi, ...) are plain strings in the
+    serialized module (printing the module as text to look for them takes 0.2 s). A program
+    that calls one without the start crashes the process, so anything unknown counts as yes."""
+    try:
+        from jax._src.lib import lapack
+
+        targets = [name.encode() for name in lapack._lapack.registrations()]
+        blob = bytes(exported.mlir_module_serialized)
+    except Exception:  # not knowable: as if it did
+        return True
+    return not targets or any(name in blob for name in targets)
+
+
+@contextlib.contextmanager
+def _lapack_started_only_if(needed: bool) -> Iterator[None]:
+    """Lowering a call of an exported program starts jaxlib's CPU LAPACK kernels whatever the
+    program, which imports scipy.linalg (0.2 s of a warm run's start; tests/sim/
+    test_program_cache.py). For a program without LAPACK calls that start is skipped: a
+    traced program that needs the kernels later starts them through its own lowering."""
+    module = sys.modules.get("jax._src.export._export")
+    original = getattr(module, "_ensure_backends_initialized", None)
+    if needed or original is None:
+        yield
+        return
+    module._ensure_backends_initialized = lambda platforms: None  # type: ignore[union-attr]
+    try:
+        yield
+    finally:
+        module._ensure_backends_initialized = original  # type: ignore[union-attr]
 
 
 def _read(path: Path, leaves: list) -> Any:
