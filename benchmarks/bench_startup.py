@@ -18,9 +18,11 @@ program cache, sim/_program_cache.py) hold what the run needs; then, `--repeats`
   (a floor no phalanx change can go below).
 
 The headline is overhead = median end-to-end wall - median in-process solve, against the 2 s
-target of issue 11. The machine may be shared: every number is a median of `--repeats`
-processes, CPU seconds are printed next to wall seconds (contention inflates wall time more),
-and the references are measured in the same run so that ratios compare across runs.
+target of issue 11, and phalanx's own part = overhead - the import floor of jax, diffrax,
+equinox and xarray, against the 2 s target of issue 26. The machine may be shared: every number
+is a median of `--repeats` processes, CPU seconds are printed next to wall seconds (contention
+inflates wall time more), and the references are measured in the same run so that ratios
+compare across runs.
 """
 
 from __future__ import annotations
@@ -39,6 +41,8 @@ import time
 from pathlib import Path
 
 TARGET = 2.0  # [s] issue 11: warm run at most 2 s more than its own in-process solve
+OWN_TARGET = 2.0  # [s] issue 26: phalanx's own part, the overhead above the import floor
+FLOOR = "import jax, diffrax, equinox, xarray; jax.numpy.zeros(1)"  # issue 26's import floor
 _CHILD = "--child"
 
 
@@ -345,8 +349,9 @@ def main() -> None:
     tmp = Path(tempfile.mkdtemp(prefix="phalanx-bench-startup-"))
     run_cmd = [exe, "run", args.scenario, "--no-figures", "--quiet", "--out", str(tmp / "out")]
     floor_cmd = [sys.executable, "-c", "import jax, diffrax, equinox; jax.numpy.zeros(1)"]
+    xarray_floor_cmd = [sys.executable, "-c", FLOOR]
     data: dict[str, dict] = {t: {"ends": [], "cpus": [], "children": []} for t in trees}
-    pass_walls, jax_walls = [], []
+    pass_walls, jax_walls, floor_walls = [], [], []
     try:
         for label, tree_env in trees.items():
             for _ in range(2):  # warm JAX's persistent cache and phalanx's program cache
@@ -375,6 +380,7 @@ def main() -> None:
                 d["children"].append(child)
             pass_walls.append(_timed_process([sys.executable, "-c", "pass"], env)[0])
             jax_walls.append(_timed_process(floor_cmd, env)[0])
+            floor_walls.append(_timed_process(xarray_floor_cmd, env)[0])
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
@@ -391,9 +397,16 @@ def main() -> None:
         _print(label, results[label], d["imports"])
     print(
         f"\nreferences: python -c pass {_median(pass_walls):.2f} s; "
-        f"python -c 'import jax, diffrax, equinox; jax.numpy.zeros(1)' {_median(jax_walls):.2f} s"
+        f"python -c 'import jax, diffrax, equinox; jax.numpy.zeros(1)' {_median(jax_walls):.2f} s; "
+        f"python -c '{FLOOR}' {_median(floor_walls):.2f} s"
     )
     after = results["this tree"]
+    own = after["overhead"] - _median(floor_walls)
+    verdict = "meets" if own <= OWN_TARGET else "misses"
+    print(
+        f"phalanx's own part = overhead - the import floor (jax, diffrax, equinox, xarray) = "
+        f"{own:.2f} s ({verdict} the {OWN_TARGET:g} s target)"
+    )
     for label in trees:
         if label != "this tree":
             other = results[label]
@@ -403,7 +416,8 @@ def main() -> None:
                 f"end to end ratio {other['end_to_end'] / after['end_to_end']:.2f}"
             )
     if args.json:
-        results["references"] = {"python_pass": pass_walls, "jax_floor": jax_walls}
+        results["references"] = {"python_pass": pass_walls, "jax_floor": jax_walls,
+                                  "import_floor": floor_walls, "own_part": own}  # fmt: skip
         Path(args.json).write_text(json.dumps(results, indent=1, default=str))
 
 

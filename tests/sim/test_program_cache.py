@@ -58,14 +58,15 @@ def folder(tmp_path, monkeypatch):
 
 @pytest.fixture
 def counters(monkeypatch):
-    """How often a program was exported and how often the closed loop was evaluated in Python
-    (traced: `integrate` never evaluates it eagerly on a healthy run)."""
+    """How often a chunk program was exported and how often the closed loop was evaluated in
+    Python (traced: `integrate` never evaluates it eagerly on a healthy run)."""
     counts = {"export": 0, "evaluate": 0}
     export, evaluate = jax.export.export, ClosedLoop.evaluate
 
-    def counting_export(*args, **kwargs):
-        counts["export"] += 1
-        return export(*args, **kwargs)
+    def counting_export(fn, *args, **kwargs):
+        if getattr(fn, "__name__", "") == "solve_chunk":  # not the start check's program
+            counts["export"] += 1
+        return export(fn, *args, **kwargs)
 
     def counting_evaluate(self, *args, **kwargs):
         counts["evaluate"] += 1
@@ -130,13 +131,14 @@ def test_a_cached_program_runs_bit_identical_without_tracing(folder, counters, m
     warm = _run(built)  # a hit: read, deserialized and called; the closed loop is not traced
     assert counters == {"export": 1, "evaluate": 0}
     _assert_identical(warm, reference)
+    assert len(list(folder.glob("guard_violations-*.jaxexport"))) == 1  # the start check too
 
     # other values, same structure (what a parameter sweep or an edited gain does): a hit too
     changed = _built(overrides=["controller.k1=12", "robots[1].pose=[-2.5, 0.5, 0.1]"])
     _new_process()
     _assert_identical(_run(changed), _uncached(changed, monkeypatch))
     assert counters["export"] == 1
-    assert len(list(folder.glob("*.jaxexport"))) == 1
+    assert len(list(folder.glob("solve_chunk-*.jaxexport"))) == 1
 
 
 @pytest.mark.parametrize("damage", [b"not an exported program", b""])
@@ -168,7 +170,7 @@ def test_a_program_that_cannot_be_exported_runs_uncached(folder, monkeypatch):
     _new_process()
     _assert_identical(_run(built), reference)  # what was traced for the export runs
     assert not list(folder.glob("*"))
-    assert len(pc._loaded) == 1  # not tried again in this process
+    assert len(pc._loaded) == 2  # the chunk and the start check: not tried again here
 
 
 def test_not_used_where_equinox_checks_are_host_callbacks(folder, monkeypatch):
@@ -201,7 +203,7 @@ def test_a_new_structure_misses_and_still_runs(folder, counters, monkeypatch, tm
         _new_process()
         run = _run(built)
         assert counters["export"] == k  # each its own program
-        assert len(list(folder.glob("*.jaxexport"))) == k
+        assert len(list(folder.glob("solve_chunk-*.jaxexport"))) == k
         _assert_identical(run, _uncached(built, monkeypatch))
 
 

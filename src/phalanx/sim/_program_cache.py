@@ -202,12 +202,18 @@ class _Program:
 _loaded: dict[tuple, _Program | None] = {}
 
 
-def _flat_function(fn: Callable, treedef, static) -> Callable:
+def _flat_function(name: str, fn: Callable, treedef, static, whole: bool) -> Callable:
+    """`fn` as a function of the flat array leaves of its arguments, named `name`; its output
+    as it is (`whole`) or, for a chunk solver, with the final state flattened."""
+
     def flat(*leaves):
         args = eqx.combine(jax.tree.unflatten(treedef, leaves), static)
         out = fn(*args)
+        if whole:
+            return out
         return (out.record, tuple(jax.tree.leaves(out.final)), *out[2:])
 
+    flat.__name__ = flat.__qualname__ = name
     return flat
 
 
@@ -290,7 +296,7 @@ def _write(path: Path, blob: bytes) -> None:
 
 
 def _program(
-    name: str, fn: Callable, args: tuple, leaves: list, treedef, static
+    name: str, fn: Callable, args: tuple, leaves: list, treedef, static, whole: bool = False
 ) -> _Program | None:
     from .._config import equinox_on_error
 
@@ -311,9 +317,9 @@ def _program(
     path = folder / f"{name}-{program_key(name, structure, code)}.jaxexport"
     _register_output_types()
     exported = _read(path, leaves)
-    state_treedef = jax.tree.structure(args[1])
+    state_treedef = None if whole else jax.tree.structure(args[1])
     if exported is None:
-        traced = jax.jit(_flat_function(fn, treedef, static))
+        traced = jax.jit(_flat_function(name, fn, treedef, static, whole))
         try:
             exported = jax.export.export(traced)(*leaves)
             blob = exported.serialize()
@@ -346,3 +352,22 @@ def call_cached(name: str, fn: Callable, *args):
                 _loaded[key] = None
         return fn(*args)
     return ChunkOutput(record, jax.tree.unflatten(program.state_treedef, final), *rest)
+
+
+def call_stored(name: str, fn: Callable, jitted: Callable, *args):
+    """`fn(*args)` for a function whose output jax.export serializes as it is (dicts, tuples
+    and lists of arrays), through its stored program where the program cache is on, so that
+    a warm process does not trace it; `jitted(*args)` (fn compiled) otherwise, and whenever
+    the stored program cannot be used."""
+    dynamic, static = eqx.partition(args, eqx.is_array)
+    leaves, treedef = jax.tree.flatten(dynamic)
+    program = _program(name, fn, args, leaves, treedef, static, whole=True)
+    if program is None:
+        return jitted(*args)
+    try:
+        return program.call(*leaves)
+    except Exception:  # as in call_cached: trace instead
+        for key, value in list(_loaded.items()):
+            if value is program:
+                _loaded[key] = None
+        return jitted(*args)

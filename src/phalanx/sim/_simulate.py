@@ -26,7 +26,7 @@ from jax.flatten_util import ravel_pytree
 from ..formation._geometry import pair_geometry
 from ._closed_loop import ClosedLoop, ControllerGroup, FleetState, PlantGroup, Record
 from ._driver import Failure, Piece, Trajectory, drive
-from ._program_cache import call_cached
+from ._program_cache import call_cached, call_stored
 from ._solvers import ADAPTIVE_SOLVERS, FIXED_SOLVERS
 
 
@@ -82,8 +82,16 @@ def violations_of(l: Array, pose: Array, velocity: Array, y: FleetState, guards:
 
 
 # The same check on the host (the state at t = 0, a diagnosis): one compiled program instead of
-# a few dozen single operations, each compiled (or loaded from the persistent cache) on first use.
-_guard_violations_now = eqx.filter_jit(_guard_violations)
+# a few dozen single operations, each compiled (or loaded from the persistent cache) on first use,
+# and a stored one (sim/_program_cache.py): tracing it was 0.15 s of a warm run's start.
+_guard_violations_jit = eqx.filter_jit(_guard_violations)
+
+
+def _guard_violations_now(loop: ClosedLoop, y: FleetState, guards: Guards) -> dict:
+    """The guards' verdicts as numpy arrays (reducing a JAX array compiles a program)."""
+    out = call_stored("guard_violations", _guard_violations, _guard_violations_jit, loop, y,
+                      guards)  # fmt: skip
+    return {k: np.asarray(v) for k, v in jax.device_get(out).items()}
 
 
 def _event_fn(guards: Guards):
