@@ -372,3 +372,23 @@ def test_a_missing_extra_says_what_to_install(
     out = CliRunner().invoke(app, ["export", str(result_nc), "--to", to, "-o", str(tmp_path / "y")])
     one_error_line(out, package, INSTALL)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_the_guide_s_code_runs_as_written(result_nc, tmp_path, monkeypatch):
+    """docs/export.md's Python blocks, in order, in one namespace, on a run in
+    runs/paper-sine/ (a short one here)."""
+    import re
+    import shutil
+
+    text = (Path(__file__).resolve().parents[2] / "docs" / "export.md").read_text()
+    blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)
+    assert len(blocks) == 2
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "runs" / "paper-sine").mkdir(parents=True)
+    shutil.copy(result_nc, tmp_path / "runs" / "paper-sine" / "result.nc")
+    namespace: dict = {"__name__": "__docs__"}
+    for k, block in enumerate(blocks):
+        exec(compile(block, f"docs/export.md block {k + 1}", "exec"), namespace)
+    for name in ("runs/paper-sine/result.mcap", "runs/paper-sine/result.rrd", "run.rrd"):
+        assert (tmp_path / name).stat().st_size > 0, name
+    assert namespace["batch"].num_rows > 0  # robot 3's e1, read back
