@@ -34,12 +34,15 @@ def errors(overrides: list[str]) -> tuple[np.ndarray, np.ndarray]:
 def moved_poses(angle: float, dx: float, dy: float) -> list[str]:
     scn = load_scenario("paper-sine")
     c, s = math.cos(angle), math.sin(angle)
+
+    def normal(v: float) -> float:  # a sum that cancels to a subnormal is 0 (see @given)
+        return 0.0 if abs(v) < 1e-300 else v
+
     out = []
     for k, r in enumerate(scn.robots):
         x, y, th = r.pose
-        out.append(
-            f"robots[{k}].pose=[{c * x - s * y + dx!r}, {s * x + c * y + dy!r}, {th + angle!r}]"
-        )
+        px_, py_ = normal(c * x - s * y + dx), normal(s * x + c * y + dy)
+        out.append(f"robots[{k}].pose=[{px_!r}, {py_!r}, {normal(th + angle)!r}]")
     return out
 
 
@@ -49,7 +52,11 @@ E1, E2 = None, None
 
 @pytest.mark.slow
 @settings(max_examples=3, deadline=None)
-@given(st.floats(-math.pi, math.pi), st.floats(-100.0, 100.0), st.floats(-100.0, 100.0))
+@given(  # no subnormal offsets: a scenario refuses a subnormal pose (one line, by design)
+    st.floats(-math.pi, math.pi, allow_subnormal=False),
+    st.floats(-100.0, 100.0, allow_subnormal=False),
+    st.floats(-100.0, 100.0, allow_subnormal=False),
+)
 def test_rigid_motion_of_the_world_leaves_the_errors_unchanged(angle, dx, dy):
     global E1, E2
     if E1 is None:
