@@ -58,17 +58,23 @@ def _python_blocks(text: str) -> list[str]:
     return re.findall(r"```python\n(.*?)```", text, flags=re.S)
 
 
-@pytest.mark.slow
-def test_python_guide_runs_as_written(tmp_path, monkeypatch):
-    blocks = _python_blocks((DOCS / "python.md").read_text())
-    assert len(blocks) >= 8
-    monkeypatch.chdir(tmp_path)
+def _run_blocks(page: str) -> int:
+    """Run every code block of docs/`page`, in order, in one namespace, naming the block that
+    fails; returns how many there were."""
+    blocks = _python_blocks((DOCS / page).read_text())
     namespace: dict = {"__name__": "__docs__"}
     for k, block in enumerate(blocks):
         try:
-            exec(compile(block, f"docs/python.md block {k + 1}", "exec"), namespace)
+            exec(compile(block, f"docs/{page} block {k + 1}", "exec"), namespace)
         except Exception as exc:  # name the block that failed
-            raise AssertionError(f"docs/python.md, code block {k + 1}: {exc!r}") from exc
+            raise AssertionError(f"docs/{page}, code block {k + 1}: {exc!r}") from exc
+    return len(blocks)
+
+
+@pytest.mark.slow
+def test_python_guide_runs_as_written(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert _run_blocks("python.md") >= 8
     assert os.path.isfile("run.nc") and os.path.isdir("gains.zarr")
 
 
@@ -99,12 +105,5 @@ def test_results_guide_loading_prints_what_it_shows(tmp_path, monkeypatch, capsy
 @pytest.mark.parametrize("page", ["hardware.md"])
 def test_guide_code_blocks_run_as_written(page, tmp_path, monkeypatch):
     """Every code block of a guide page runs, in order, in one namespace."""
-    blocks = _python_blocks((DOCS / page).read_text())
-    assert blocks
     monkeypatch.chdir(tmp_path)
-    namespace: dict = {"__name__": "__docs__"}
-    for k, block in enumerate(blocks):
-        try:
-            exec(compile(block, f"docs/{page} block {k + 1}", "exec"), namespace)
-        except Exception as exc:  # name the block that failed
-            raise AssertionError(f"docs/{page}, code block {k + 1}: {exc!r}") from exc
+    assert _run_blocks(page) >= 1

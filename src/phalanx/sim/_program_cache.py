@@ -333,6 +333,13 @@ def _program(
     return program
 
 
+def _forget(program: _Program) -> None:
+    """A program that cannot be called is not tried again in this process."""
+    for key, value in list(_loaded.items()):
+        if value is program:
+            _loaded[key] = None
+
+
 def call_cached(name: str, fn: Callable, *args):
     """`fn(*args)` for a chunk solver `fn(loop, y, t0, t1, ts, settings, guards) -> ChunkOutput`,
     through the exported program of its structure where the program cache is on; `fn` itself
@@ -347,9 +354,7 @@ def call_cached(name: str, fn: Callable, *args):
     try:
         record, final, *rest = program.call(*leaves)
     except Exception:  # e.g. a jax that cannot call this calling convention: trace instead
-        for key, value in list(_loaded.items()):
-            if value is program:
-                _loaded[key] = None
+        _forget(program)
         return fn(*args)
     return ChunkOutput(record, jax.tree.unflatten(program.state_treedef, final), *rest)
 
@@ -367,7 +372,5 @@ def call_stored(name: str, fn: Callable, jitted: Callable, *args):
     try:
         return program.call(*leaves)
     except Exception:  # as in call_cached: trace instead
-        for key, value in list(_loaded.items()):
-            if value is program:
-                _loaded[key] = None
+        _forget(program)
         return jitted(*args)
