@@ -71,6 +71,15 @@ class ExportError(PhalanxError):
     of the `export` extra missing, a result without samples."""
 
 
+class FleetError(PhalanxError):
+    """A fleet run (`phalanx fleet`, docs/fleet.md) that cannot start or go on: a robot that
+    refused to start (no key), a process that was lost or went quiet, a link no attack names."""
+
+
+class KeyFileError(PhalanxError):
+    """Fleet keys that cannot be written or used (`phalanx keys`): the file and the problem."""
+
+
 class PlotError(PhalanxError):
     """A figure that cannot be drawn as asked (e.g. the wrong number of axes)."""
 

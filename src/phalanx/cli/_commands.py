@@ -714,3 +714,12 @@ def main() -> None:
 
 if __name__ == "__main__":
     main()
+
+
+def _register_fleet_commands() -> None:
+    from ._fleet import register
+
+    register(app)
+
+
+_register_fleet_commands()

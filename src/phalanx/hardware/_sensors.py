@@ -72,13 +72,22 @@ class Sensors(eqx.Module):
     quantum: Array  # (F, 5) quantisation steps (0: none)
     encoders: Encoders | None = None  # None: v and omega are measured directly
 
-    def measure(self, m: Measurement, key: Array, encoder_velocity: Array | None) -> Measurement:
-        """The follower's measurement as its sensors return it (shapes (F, ...))."""
+    def measure(self, m: Measurement, key: Array, encoder_velocity: Array | None,
+                row: tuple[int, int] | None = None) -> Measurement:  # fmt: skip
+        """The follower's measurement as its sensors return it (shapes (F, ...)). With `row` =
+        (slot, n): these sensors and `m` are one follower's (leaves (1, ...)) of a fleet of n,
+        and its noise is row `slot` of the fleet's draw (a robot in a process of its own, the
+        fleet, is measured as it is in the whole fleet's run)."""
         velocity = m.velocity
         if encoder_velocity is not None and self.encoders is not None:
             has = (self.encoders.counts > 0)[:, None]
             velocity = jnp.where(has, encoder_velocity, m.velocity)
         true = jnp.stack([m.l, m.phi, m.theta, velocity[:, 0], velocity[:, 1]], -1)
-        noisy = true + self.noise * jax.random.normal(key, true.shape, true.dtype)
+        if row is None:
+            draw = jax.random.normal(key, true.shape, true.dtype)
+        else:
+            slot, n = row
+            draw = jax.random.normal(key, (n, true.shape[1]), true.dtype)[slot : slot + 1]
+        noisy = true + self.noise * draw
         out = quantise(noisy, self.quantum)
         return m._replace(l=out[:, 0], phi=out[:, 1], theta=out[:, 2], velocity=out[:, 3:5])

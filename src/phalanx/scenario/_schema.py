@@ -27,6 +27,7 @@ from pydantic import (
 from .. import _registry
 from ..robots._leader import initial_heading, waypoint_problems
 from ._controllers import SecureSpec, merge_table
+from ._fleet import FleetSpec
 from ._hardware import (
     ActuatorsSpec,
     DosAttackSpec,
@@ -489,6 +490,7 @@ class Scenario(Strict):
     sensors: SensorsSpec | None = None
     actuators: ActuatorsSpec | None = None
     network: NetworkSpec | None = None
+    fleet: FleetSpec | None = None  # robots as processes (`phalanx fleet`, docs/fleet.md)
     _source: str = pydantic.PrivateAttr(default="<scenario>")  # the file it was read from
 
     def __eq__(self, other: object) -> bool:
@@ -533,11 +535,34 @@ class Scenario(Strict):
             *self._leader_start_problems(index=[r.id for r in self.robots]),
             *self._step_size_problems(),
             *self._hardware_problems(parent),
+            *self._fleet_problems(),
             *meaningless(self),
         ]
         if problems:
             raise ScenarioConsistencyError(problems)
         return self
+
+    def _fleet_problems(self) -> list[tuple[str, str]]:
+        """[fleet] names robots of the scenario, each port once."""
+        if self.fleet is None:
+            return []
+        ids = {r.id for r in self.robots}
+        problems = [
+            (f"fleet.ports.{rid}", f"robot {rid} is not in [[robots]]")
+            for rid in self.fleet.ports
+            if rid not in ids
+        ]
+        problems += [
+            (f"fleet.external[{k}]", f"robot {rid} is not in [[robots]]")
+            for k, rid in enumerate(self.fleet.external)
+            if rid not in ids
+        ]
+        used: dict[int, int] = {}
+        for rid, port in self.fleet.ports.items():
+            if port and (port in used or port == self.fleet.control_port):
+                problems.append((f"fleet.ports.{rid}", f"port {port} is given twice"))
+            used[port] = rid
+        return problems
 
     def _id_problems(self) -> list[tuple[str, str]]:
         problems, seen = [], set()

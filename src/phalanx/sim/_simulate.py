@@ -324,7 +324,7 @@ def integrate(
     )
 
 
-_GUARD_TEXT = {
+GUARD_TEXT = {
     "distance": ("leader-follower distance l", "fell below the minimum distance"),
     "speed": ("velocity (v, omega)", "exceeded the maximum speed (divergence)"),
     "position": ("position", "exceeded the maximum position (divergence)"),
@@ -338,12 +338,12 @@ def diagnose(loop: ClosedLoop, out: ChunkOutput, t_end: float, guards: Guards) -
     violations = _guard_violations_now(loop, y_last, guards)
     violations = {k: np.asarray(v) for k, v in violations.items()}
     if violations["finite"].any():
-        return Failure(t_end, _first_nonfinite_robot(loop, y_last), *_GUARD_TEXT["finite"])
+        return Failure(t_end, _first_nonfinite_robot(loop, y_last), *GUARD_TEXT["finite"])
     for key in ("distance", "speed", "position"):
         bad = np.atleast_1d(violations[key])
         if bad.any():
             robot: int | None = int(np.array(loop.followers)[np.argmax(bad)])
-            return Failure(t_end, robot, *_GUARD_TEXT[key])
+            return Failure(t_end, robot, *GUARD_TEXT[key])
     # A solver failure: the last accepted state is finite; say whose derivative is not.
     deriv = loop.vector_field(jnp.asarray(t_end), y_last)
     robot = _first_nonfinite_robot(loop, deriv)
