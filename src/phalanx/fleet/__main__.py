@@ -8,6 +8,9 @@ import sys
 
 
 def main(argv: list[str] | None = None) -> int:
+    from ._lifeline import die_with_parent
+
+    die_with_parent()  # first: the earlier, the narrower the window an orphan can slip through
     parser = argparse.ArgumentParser(prog="python -m phalanx.fleet")
     roles = parser.add_subparsers(dest="role", required=True)
     robot = roles.add_parser("robot")

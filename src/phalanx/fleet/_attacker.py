@@ -25,11 +25,13 @@ import os
 import secrets
 import signal
 import sys
+import time
 from dataclasses import dataclass
 
 import numpy as np
 
-from ._robot_process import die_with_parent, read_mark
+from ._lifeline import die_with_parent
+from ._robot_process import read_mark
 from ._transport import Inbox, Outbox, Station
 
 KINDS = ("forge", "replay", "delay", "drop", "flood", "scenario")
@@ -146,7 +148,9 @@ class Attacker:
 
             self.keys = load_keys(config["keys"], links)
         self.own_key = secrets.token_bytes(32)  # what a forger without the keys signs with
-        self.attacks = loop.attacks
+        attacks = loop.attacks  # compiled once: an eager evaluation per frame costs ms
+        with jax.enable_x64(True):
+            self.attacks = jax.jit(lambda t: attacks(t)).lower(np.float64(0.0)).compile()
         self.flood = round(float(config["flood_rate"]) * self.period)
         self.captured: dict[tuple, collections.deque] = {
             k: collections.deque(maxlen=100_000) for k in links
@@ -160,7 +164,7 @@ class Attacker:
         import jax
 
         with jax.enable_x64(True):
-            return np.asarray(self.attacks(jax.numpy.asarray(t)))[self.slot[link]]
+            return np.asarray(self.attacks(np.float64(t)))[self.slot[link]]
 
     def _forge(self, link, frame: bytes, t: float) -> bytes | None:
         W = self.W
@@ -202,15 +206,33 @@ class Attacker:
         return frames
 
     def serve(self) -> int:
+        """Relay until the orchestrator says stop. Lockstep: each link's frames of an event are
+        acted on at the sender's mark; realtime (after the start's t0): as they arrive, with
+        held (delayed) frames released as their time comes."""
         self.station.send({"type": "ready"})
+        self.t0: int | None = None
         while True:
-            frame = self.inbox.receive(0.05)
+            frame = self.inbox.receive(0.002 if self.t0 is not None else 0.05)
             if frame is not None:
                 self.on_frame(frame)
+            if self.t0 is not None:
+                self.release((time.monotonic_ns() - self.t0) / 1e9)
+            if frame is not None:
                 continue
             msg = self.station.receive(0.0)
             if msg is not None and msg.get("type") == "stop":
                 return 0
+            if msg is not None and msg.get("type") == "start" and msg.get("t0") is not None:
+                self.t0 = int(msg["t0"])
+
+    def release(self, now: float) -> None:
+        """Realtime: the held frames whose delay is over, sent."""
+        for link, held in self.held.items():
+            due = [f for (when, f) in held if when <= now]
+            if due:
+                self.held[link] = [(w, f) for (w, f) in held if w > now]
+                for f in due:
+                    self.out[link].send(f)
 
     def on_frame(self, frame: bytes) -> None:
         got = read_mark(frame)
@@ -226,8 +248,14 @@ class Attacker:
             self.out[link].send(frame)
             return
         parsed = _parse(self.W, frame)
-        if parsed is not None and (parsed.sender, parsed.receiver) in self.pending:
-            self.pending[(parsed.sender, parsed.receiver)].append(frame)
+        if parsed is None or (parsed.sender, parsed.receiver) not in self.pending:
+            return
+        link = (parsed.sender, parsed.receiver)
+        if self.t0 is None:  # lockstep: until the sender's mark
+            self.pending[link].append(frame)
+            return
+        for f in self.act(link, [frame], (time.monotonic_ns() - self.t0) / 1e9):
+            self.out[link].send(f)
 
 
 def _parse(W, frame: bytes):

@@ -95,13 +95,17 @@ def _write_new(path: Path, text: str, mode: int) -> None:
 
 def write_keys(
     directory: str | os.PathLike[str],
-    links: Sequence[tuple[int, int]],
+    links: Sequence[tuple[int, int]] | Scenario,
     per: Literal["link", "sender"] = "link",
     scenario_name: str = "",
 ) -> list[Path]:
     """Write a fresh secret per link (or per sender) and the manifest into `directory`
-    (created 0700); every file is made 0600 and none already there is replaced. Returns the
-    key files, then the manifest."""
+    (created 0700); every file is made 0600 and none already there is replaced. `links`: the
+    (leader, follower) pairs, or a Scenario (its formation's edges). Returns the key files,
+    then the manifest."""
+    if not isinstance(links, Sequence):
+        scenario_name = scenario_name or links.name
+        links = links_of(links)
     folder = Path(directory)
     links = _checked_links(links, str(folder))
     if per not in ("link", "sender"):

@@ -26,6 +26,7 @@ import numpy as np
 import xarray as xr
 
 from .._errors import FleetError, RunInterrupted, ScenarioError
+from ._lifeline import PARENT
 from ._robot_process import EXIT_REFUSED
 from ._transport import Control
 
@@ -104,6 +105,7 @@ class Orchestrator:
         self.children: dict[str, _Child] = {}
         self.inboxes: dict[str, str] = {}
         self.pids: dict[str, int] = {}
+        self.created = time.monotonic()
 
     # ------------------------------------------------------------------------- processes
     def _spawn(self, name: str, args: list[str]) -> None:
@@ -111,7 +113,7 @@ class Orchestrator:
         if self.options.logs is not None:
             Path(self.options.logs).mkdir(parents=True, exist_ok=True)
             log = open(Path(self.options.logs) / f"{name}.log", "wb")
-        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        env = {**os.environ, "PYTHONUNBUFFERED": "1", PARENT: str(os.getpid())}
         proc = subprocess.Popen(args, stdin=subprocess.DEVNULL, stdout=log or subprocess.DEVNULL,
                                 stderr=log or subprocess.DEVNULL, start_new_session=True,
                                 env=env)  # fmt: skip
@@ -124,6 +126,10 @@ class Orchestrator:
             name = f"robot-{rid}"
             if rid in self.fleet.external:
                 self.children[name] = _Child(name, None)
+                how = "--insecure" if self.options.insecure else f"--keys {self.options.keys}"
+                command = f"phalanx fleet-robot {rid} --connect {endpoint} {how}"
+                print(f"phalanx fleet: waiting for robot {rid}: start it with `{command}`",
+                      file=sys.stderr)  # fmt: skip
                 continue
             self._spawn(name, _python_module("robot", str(rid), "--connect", endpoint,
                                              "--host", self.fleet.host, *security))  # fmt: skip
@@ -158,8 +164,11 @@ class Orchestrator:
             n for n, c in self.children.items() if c.proc is not None and c.proc.poll() is not None
         ]
 
-    def receive(self, wanted: set[str], kind: str, t: float) -> dict[str, dict]:
-        """The answers of kind `kind` from every process in `wanted`."""
+    def receive(self, wanted: set[str], kind: str, t: float, lossy: bool = False
+                ) -> dict[str, dict]:  # fmt: skip
+        """The answers of kind `kind` from every process in `wanted`. `lossy`: a process that
+        ended or went quiet is left out of the answers (the caller sees who is missing)
+        instead of ending the run."""
         got: dict[str, dict] = {}
         deadline = time.monotonic() + self.fleet.timeout
         while len(got) < len(wanted):
@@ -172,15 +181,24 @@ class Orchestrator:
                     got[name] = body
                 continue
             dead = [n for n in self._dead() if n in wanted and n not in got]
+            if dead and lossy and ATTACKER not in dead:
+                wanted = wanted - set(dead)
+                continue
             if dead:
                 codes = {n: self.children[n].proc.returncode for n in dead}  # type: ignore[union-attr]
                 if any(c == EXIT_REFUSED for c in codes.values()):
                     raise FleetError(f"{', '.join(dead)} refused to start (see its log)")
-                raise RobotLost(f"{', '.join(dead)} ended (exit {codes}) at t = {t:g} s")
+                raise RobotLost(f"{', '.join(dead)} ended (exit {codes})")
             if time.monotonic() > deadline:
                 missing = sorted(wanted - set(got))
+                if lossy and ATTACKER not in missing:
+                    for name in missing:  # quiet: as good as lost, and made so
+                        child = self.children.get(name)
+                        if child is not None and child.proc is not None:
+                            child.proc.kill()
+                    return got
                 raise RobotLost(f"{', '.join(missing)} did not answer within "
-                                f"{self.fleet.timeout:g} s (at t = {t:g} s)")  # fmt: skip
+                                f"{self.fleet.timeout:g} s")  # fmt: skip
         return got
 
     # -------------------------------------------------------------------------- set up
@@ -192,8 +210,10 @@ class Orchestrator:
         if self.options.attacker:
             names.add(ATTACKER)
         hellos = self.receive(names, "hello", 0.0)
+        self.worlds: dict[str, str] = {}
         for name, body in hellos.items():
             self.inboxes[name] = body["inbox"]
+            self.worlds[name] = body.get("world", "")
             self.pids[name] = int(body["pid"])
         attacked = self.attacked_links()
         routes = {}
@@ -206,8 +226,10 @@ class Orchestrator:
         toml = scenario_to_toml(self.run_scenario)
         for rid in self.ids:
             mine = {str(f): e for (lead, f), e in routes.items() if lead == rid}
+            world = {str(f): self.worlds[f"robot-{f}"] for (lead, f) in routes if lead == rid}
             self.control.send(f"robot-{rid}", {
                 "type": "config", "scenario": toml, "epoch": self.epoch, "routes": mine,
+                "world": world,
                 "insecure": self.options.insecure, "max_age": self.fleet.max_age,
                 "window": self.fleet.window, "timeout": self.fleet.timeout,
                 "mode": self.options.mode,
@@ -262,15 +284,26 @@ class Orchestrator:
         self.receive(names, "started", 0.0)
         n = len(events.time)
         last_progress = time.monotonic()
+        gather.started = time.monotonic()
+        lossy = self.fleet.on_robot_loss == "continue"
+        alive = set(names)
         try:
             for k in range(n):
                 t = float(events.time[k])
                 for s, lead in enumerate(loop.leaders):
-                    rid = self.ids[loop.followers[s]]
-                    self.control.send(f"robot-{rid}", {"type": "step", "k": k,
-                                                       "lead": truth[lead].tobytes()})  # fmt: skip
-                self.control.send(f"robot-{self.ids[loop.root]}", {"type": "step", "k": k})
-                done = self.receive(names, "done", t)
+                    name = f"robot-{self.ids[loop.followers[s]]}"
+                    if name in alive:  # a follower of a lost robot waits for no frame
+                        wait = f"robot-{self.ids[lead]}" in alive
+                        self.control.send(name, {"type": "step", "k": k, "wait": wait,
+                                                 "lead": truth[lead].tobytes()})  # fmt: skip
+                root = f"robot-{self.ids[loop.root]}"
+                if root in alive:
+                    self.control.send(root, {"type": "step", "k": k})
+                done = self.receive(alive, "done", t, lossy)
+                for name in sorted(alive - set(done)):
+                    alive.discard(name)
+                    gather.robot_lost(name, t)
+                done = gather.stand_ins(done, truth)
                 stop = gather.add(k, truth, done)
                 truth = np.stack([np.frombuffer(done[f"robot-{rid}"]["truth"], np.float64)
                                   for rid in self.ids])  # fmt: skip
@@ -283,6 +316,7 @@ class Orchestrator:
                     break
             if on_progress is not None:
                 on_progress(min(1.0, gather.reached / built.t_final))
+            gather.stepped = time.monotonic() - gather.started
         except KeyboardInterrupt:
             gather.interrupted = True
         except RobotLost as exc:
@@ -318,11 +352,46 @@ def _sigterm_as_interrupt():
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
-def run_fleet(scenario, options: FleetOptions, progress=False) -> xr.Dataset:
-    """A fleet run of `scenario`; the result Dataset (result.nc's layout plus the fleet's
-    message counters). Every process it starts has ended when it returns or raises: a run
-    stopped by a guard or by a lost robot raises SimulationError, Ctrl-C (or SIGTERM)
-    RunInterrupted, both with the Dataset of what was gathered."""
+def run_fleet(
+    scenario,
+    *,
+    keys: str | os.PathLike | None = None,
+    insecure: bool = False,
+    mode: str = "lockstep",
+    attacker: str | None = None,
+    stolen_key: bool = False,
+    delay: float = 0.1,
+    lag: float | None = None,
+    logs: str | os.PathLike | None = None,
+    progress=False,
+) -> xr.Dataset:
+    """Run `scenario` with one OS process per robot on a real network (docs/fleet.md); the
+    result Dataset (result.nc's layout plus each link's message counters).
+
+    `keys`: the folder `phalanx keys` wrote (or `insecure=True`: no authentication, said in
+    the result). `mode`: "lockstep" (simulated time; without an attacker the in-process
+    sampled run exactly) or "realtime" (the wall clock at the control rate). `attacker`: a
+    process on the links of the scenario's [[attacks]]: "forge" (with `stolen_key`, the keys),
+    "replay" (frames `lag` s old), "delay" (held `delay` s), "drop", "flood", or "scenario".
+    `logs`: a folder for each process's stderr. Every process it starts has ended when it
+    returns or raises: a run stopped by a guard or a lost robot raises SimulationError, Ctrl-C
+    (or SIGTERM) RunInterrupted, both with the Dataset of what was gathered."""
+    from ._attacker import KINDS
+
+    if (keys is None) == (not insecure):
+        raise FleetError("give keys (a folder written by `phalanx keys`) or insecure=True")
+    if mode not in ("lockstep", "realtime"):
+        raise FleetError(f"mode {mode!r}: choose lockstep or realtime")
+    if attacker is not None and attacker not in KINDS:
+        raise FleetError(f"attacker {attacker!r}: choose one of {', '.join(KINDS)}")
+    if stolen_key and (attacker is None or keys is None):
+        raise FleetError("stolen_key needs an attacker and keys")
+    options = FleetOptions(mode, None if keys is None else str(keys), insecure, attacker,
+                           stolen_key, delay, lag, None if logs is None else str(logs))  # fmt: skip
+    return _run(scenario, options, progress)
+
+
+def _run(scenario, options: FleetOptions, progress=False) -> xr.Dataset:
     from .._config import float64
     from .._errors import SimulationError
     from .._progress import run_bar
@@ -332,7 +401,12 @@ def run_fleet(scenario, options: FleetOptions, progress=False) -> xr.Dataset:
         try:
             orchestrator.start_processes()
             with run_bar(scenario.name, orchestrator.built.t_final, progress) as on_progress:
-                traj, gather = float64(orchestrator.run_lockstep)(on_progress)
+                if options.mode == "realtime":
+                    from ._realtime import run_realtime
+
+                    traj, gather = float64(run_realtime)(orchestrator, on_progress)
+                else:
+                    traj, gather = float64(orchestrator.run_lockstep)(on_progress)
         finally:
             orchestrator.stop_processes()
     ds = None if traj.record is None else gather.dataset(traj)

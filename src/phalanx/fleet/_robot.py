@@ -6,7 +6,7 @@ function the fleet-wide step vmaps) takes the leader's data as the network deliv
 its body moves one event interval under the held command, by the same fixed-step diffrax
 solver and number of steps. The root leader's part moves its pose under its velocity profile
 (eq. 2). Each robot's arithmetic is the fleet-wide step's for its row, so a lockstep fleet run
-without an attacker is the in-process sampled run (tests/fleet/test_lockstep.py).
+without an attacker is the in-process sampled run (tests/fleet/test_fleet.py).
 
 The parts are picked out of a BuiltScenario: a controller or plant group's leaves have a
 leading axis over the group (sim/_closed_loop.py), the hardware's over the followers.
@@ -473,8 +473,22 @@ class FollowerProgram:
         def event(model, buffers, floats, ints):
             part, guards = eqx.combine(model_layout.unpack(model), static)
             s = layout.unpack(buffers)
-            new, row, truth = follower_event(part, s, *_unpacked(floats, ints), guards)
-            return layout.pack(new), rows.pack(row), jnp.concatenate(truth)
+            inputs = _unpacked(floats, ints)
+            new, row, truth = follower_event(part, s, *inputs, guards)
+            # a host body's inputs over the interval, held (sim/_host_loop._act): the torque
+            # reaching its wheels (the motors at the interval's start), the disturbance at t
+            wheels = jnp.concatenate([_applied(part, new.tau, s.motors),
+                                      part.disturbances(inputs[0])[part.slot]])  # fmt: skip
+            return layout.pack(new), rows.pack(row), jnp.concatenate(truth), wheels
+
+        def truth_of(model, buffers):
+            part, _ = eqx.combine(model_layout.unpack(model), static)
+            s = layout.unpack(buffers)
+            pose = type(part.plant).pose(part.plant, s.plant)
+            return jnp.concatenate([pose, _velocity(part, s.plant, s.ctrl)])
+
+        def with_plant(buffers, plant):
+            return layout.pack(layout.unpack(buffers)._replace(plant=plant))
 
         def first(model, buffers, floats):
             part, _ = eqx.combine(model_layout.unpack(model), static)
@@ -493,14 +507,20 @@ class FollowerProgram:
         with jax.enable_x64(True):
             self._event = jax.jit(event).lower(self.model, self.buffers, floats, ints).compile()
             self._first = jax.jit(first).lower(self.model, self.buffers, np.zeros(13)).compile()
+            self._truth = jax.jit(truth_of).lower(self.model, self.buffers).compile()
+        # a body stepped outside JAX (MuJoCo): its own world of one robot, moved after each
+        # compiled event as sim/_host_loop moves a group's (the fleet model's robots do not
+        # touch one another, so one robot's world is its row of the group's)
+        self.world = part.plant.host_world() if part.plant_stepping == "host" else None
+        if self.world is not None:
+            plant = state.plant
+            with jax.enable_x64(True):
+                self._with_plant = jax.jit(with_plant).lower(self.buffers, plant).compile()
 
     def truth(self) -> np.ndarray:
         """(5,) its pose and velocity now."""
         with jax.enable_x64(True):
-            s = self.layout.unpack(self.buffers)
-            pose = type(self.part.plant).pose(self.part.plant, s.plant)
-            return np.concatenate([np.asarray(pose), np.asarray(_velocity(self.part, s.plant,
-                                                                          s.ctrl))])  # fmt: skip
+            return np.asarray(self._truth(self.model, self.buffers))
 
     def start(self, lead: Truth, data: np.ndarray, velocity: np.ndarray) -> None:
         """Its controller's state at t = 0, from the first leader data it received."""
@@ -516,18 +536,26 @@ class FollowerProgram:
         floats = _inputs(t, dt, sent, lead, data)
         ints = np.array([due, number, fresh], np.int64)
         with jax.enable_x64(True):
-            buffers, row, truth = self._event(self.model, self.buffers, floats, ints)
+            buffers, row, truth, wheels = self._event(self.model, self.buffers, floats, ints)
         self.buffers = tuple(np.asarray(b) for b in buffers)
+        if self.world is not None and dt > 0.0:
+            self._step_world(np.asarray(wheels), dt)
+            truth = self.truth()
         return tuple(np.asarray(b) for b in row), np.asarray(truth)
+
+    def _step_world(self, wheels: np.ndarray, dt: float) -> None:
+        """The host body moved dt under the held torque (wheels[:2]) and disturbance
+        (wheels[2:]), as a group of one (a leading robot axis of 1)."""
+        assert self.world is not None
+        plant = jax.tree.map(lambda a: np.asarray(a)[None], self.state().plant)
+        held = np.broadcast_to(wheels[2:], (max(1, self.world.substeps(dt)), 1, 2))
+        new = self.world.step(plant, wheels[None, :2], held, dt)
+        new = jax.tree.map(lambda a: np.asarray(a)[0], new)
+        with jax.enable_x64(True):
+            self.buffers = tuple(np.asarray(b) for b in self._with_plant(self.buffers, new))
 
     def state(self) -> FollowerState:
         return self.layout.unpack(self.buffers)
-
-    def set_plant(self, plant) -> None:
-        """Its body's state replaced (a host-stepped body, moved by its world)."""
-        with jax.enable_x64(True):
-            s = self.layout.unpack(self.buffers)._replace(plant=plant)
-            self.buffers = tuple(np.asarray(b) for b in self.layout.pack(s))
 
 
 def _unpacked(floats, ints) -> tuple[Any, ...]:

@@ -13,7 +13,7 @@ it keeps the clock itself (fleet/_realtime.py).
 Lockstep, per event k (the orchestrator's STEP k):
   a follower due at k takes the frames of its link until the sender's mark of event k (the
   lockstep clock's end of an event on that link: a real network has no such thing, and
-  realtime mode sends none), checks each (fleet/_wire.Verifier), keeps the newest valid one
+  realtime mode sends none), checks each (fleet/_wire.Verifier), keeps the last valid one
   (none valid: it holds what it had), then senses, controls, records and moves its body;
   every robot then sends its own (theta, v, omega) at event k + 1 to its followers due then,
   and answers DONE with its truth at k + 1 and, at an output time, its row of the record.
@@ -21,7 +21,6 @@ Lockstep, per event k (the orchestrator's STEP k):
 
 from __future__ import annotations
 
-import ctypes
 import os
 import signal
 import struct
@@ -31,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from ._lifeline import die_with_parent
 from ._transport import Inbox, Outbox, Station
 
 MARK = b"PXMK"  # the lockstep mark: MARK | sender u16 | receiver u16 | event u64
@@ -50,17 +50,6 @@ def read_mark(frame: bytes) -> tuple[int, int, int] | None:
     return sender, receiver, k
 
 
-def die_with_parent() -> None:
-    """Linux: this process gets SIGTERM when the one that started it ends, however it ends
-    (even by SIGKILL): no robot outlives its orchestrator."""
-    if sys.platform.startswith("linux"):
-        try:
-            libc = ctypes.CDLL("libc.so.6", use_errno=True)
-            libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-        except OSError:
-            pass
-
-
 def _floats(values) -> bytes:
     return np.ascontiguousarray(values, np.float64).tobytes()
 
@@ -72,8 +61,8 @@ def _array(data: bytes) -> np.ndarray:
 class RobotProcess:
     """A robot's side of a lockstep run, from its configuration on."""
 
-    def __init__(self, rid: int, station: Station, inbox: Inbox, ctx, config: dict[str, Any],
-                 keys_dir: str | None) -> None:  # fmt: skip
+    def __init__(self, rid: int, station: Station, inbox: Inbox, world: Inbox, ctx,
+                 config: dict[str, Any], keys_dir: str | None) -> None:  # fmt: skip
         import jax
 
         jax.config.update("jax_enable_x64", True)
@@ -84,7 +73,8 @@ class RobotProcess:
         from . import _robot as R
         from . import _wire as W
 
-        self.rid, self.station, self.inbox = rid, station, inbox
+        self.rid, self.station, self.inbox, self.world = rid, station, inbox, world
+        self.mode = str(config["mode"])
         started = time.monotonic()
         enable_compilation_cache()  # a robot's programs, compiled once for every later run
         scenario = validate_scenario(parse_toml(config["scenario"]), "<fleet>", warn=False)
@@ -115,6 +105,10 @@ class RobotProcess:
                                        int(config["window"]), senders=[self.leader_id])  # fmt: skip
         self.R, self.W = R, W
         self.out = {fid: Outbox(ctx, config["routes"][str(fid)]) for _, fid in self.followers}
+        # realtime: what each follower's sensor sees of this robot (the world's, not a link)
+        self.world_out = {fid: Outbox(ctx, config["world"][str(fid)]) for _, fid in self.followers}
+        self.rate = float(scenario.sim.control_rate or 0.0)
+        self.t_final = float(built.t_final)
         self.sequence = dict.fromkeys(self.out, 0)
         self.sent = dict.fromkeys(self.out, 0)
         self.missing = 0  # due samples without a valid frame
@@ -148,9 +142,11 @@ class RobotProcess:
             self.sent[fid] += 1
 
     def receive(self, k: int, t: float, wait: bool):
-        """The newest valid frame of event k's (fresh, data, sent)."""
+        """(fresh, data, sent) of the last valid frame of event k to arrive; `wait`: for the
+        mark (not for a link whose leader is lost: the sample counts as missing)."""
         fresh, data, sent = False, np.zeros(3), 0.0
         if not wait:
+            self.missing += 1
             return fresh, data, sent
         deadline = time.monotonic() + self.wait
         while True:
@@ -182,7 +178,9 @@ class RobotProcess:
             assert lead is not None and self.slot is not None
             lead_truth = self.R.Truth(lead[:3], lead[3:])
             due = bool(e.control[k, self.slot])
-            fresh, data, sent = self.receive(k, t, wait and due)
+            fresh, data, sent = (False, np.zeros(3), 0.0)
+            if due:
+                fresh, data, sent = self.receive(k, t, wait)
             if k == 0:
                 first = data if fresh else self.R.transmitted(lead_truth)
                 self.program.start(lead_truth, first, self.initial_velocity)
@@ -209,7 +207,11 @@ class RobotProcess:
                       file=sys.stderr)  # fmt: skip
                 return 1
             kind = msg.get("type")
-            if kind == "start":
+            if kind == "start" and self.mode == "realtime":
+                from ._realtime import serve_realtime
+
+                serve_realtime(self, msg)
+            elif kind == "start":
                 self.send_for(0, self.truth_at(0))
                 self.station.send({"type": "started"})
             elif kind == "step":
@@ -242,20 +244,23 @@ def run_robot(rid: int, connect: str, keys_dir: str | None, host: str = "127.0.0
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the orchestrator handles Ctrl-C for all
     ctx = zmq.Context()
     station = Station(ctx, connect, f"robot-{rid}")
-    inbox = Inbox(ctx, host)
+    inbox, world = Inbox(ctx, host), Inbox(ctx, host)
+    linger = 0  # [ms] how long unsent messages may hold the exit up
     try:
-        station.send({"type": "hello", "robot": rid, "inbox": inbox.endpoint, "pid": os.getpid()})
+        station.send({"type": "hello", "robot": rid, "inbox": inbox.endpoint,
+                      "world": world.endpoint, "pid": os.getpid()})  # fmt: skip
         config = station.receive(120.0)
         if config is None or config.get("type") != "config":
             print(f"phalanx fleet-robot {rid}: no configuration from {connect}", file=sys.stderr)
             return 1
         try:
-            robot = RobotProcess(rid, station, inbox, ctx, config, keys_dir)
+            robot = RobotProcess(rid, station, inbox, world, ctx, config, keys_dir)
         except PhalanxError as exc:
             line = str(exc).splitlines()[0]
             station.send({"type": "refused", "robot": rid, "why": line})
+            linger = 2000  # the refusal is the one message that must reach the orchestrator
             print(f"phalanx fleet-robot {rid}: refused to start: {line}", file=sys.stderr)
             return EXIT_REFUSED
         return robot.serve()
     finally:
-        ctx.destroy(linger=0)
+        ctx.destroy(linger=linger)

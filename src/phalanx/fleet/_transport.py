@@ -1,5 +1,6 @@
-"""The fleet's transport: ZeroMQ sockets behind a small seam (benchmarks/bench_transport.py
-compares pyzmq with eclipse-zenoh on this machine; docs/fleet.md says why pyzmq).
+"""The fleet's transport: ZeroMQ sockets behind a small seam. benchmarks/bench_transport.py
+compares pyzmq with eclipse-zenoh on this machine (docs/fleet.md has the figures): pyzmq was
+the faster at p50 and p99, the lighter, and the simpler to keep on loopback.
 
 Two planes:
 - the data plane carries the links' frames (fleet/_wire.py): every robot binds one `Inbox`
@@ -59,6 +60,10 @@ class Inbox:
         if self.sock.poll(int(timeout * 1000)):
             return self.sock.recv(copy=True)
         return None
+
+    def wait(self, timeout: float) -> bool:
+        """Whether a frame is here within `timeout` seconds (it is left here)."""
+        return bool(self.sock.poll(max(0, int(timeout * 1000))))
 
     def drain(self) -> list[bytes]:
         """Every frame already here (no wait)."""

@@ -16,8 +16,8 @@ class FleetSpec(Strict):
     """Where the processes listen and how a follower treats its leader's messages."""
 
     host: str = "127.0.0.1"  # the address the orchestrator and the robots it starts bind to
-    control_port: Port = 0  # the orchestrator's (what `phalanx fleet-robot --connect` names)
-    ports: dict[RobotId, Port] = Field(default_factory=dict)  # a robot's inbox port
+    control_port: Port = 0  # the orchestrator's (what `phalanx fleet-robot --connect` names);
+    # every other socket binds a free port and is told to its peers through the orchestrator
     external: list[RobotId] = Field(default_factory=list)  # robots started by hand
     max_age: Duration = 0.5  # [s] leader data older than this is stale (and dropped)
     window: Annotated[int, Field(ge=1, le=65536)] = 64  # the anti-replay window [messages]

@@ -543,26 +543,15 @@ class Scenario(Strict):
         return self
 
     def _fleet_problems(self) -> list[tuple[str, str]]:
-        """[fleet] names robots of the scenario, each port once."""
+        """[fleet] names robots of the scenario."""
         if self.fleet is None:
             return []
         ids = {r.id for r in self.robots}
-        problems = [
-            (f"fleet.ports.{rid}", f"robot {rid} is not in [[robots]]")
-            for rid in self.fleet.ports
-            if rid not in ids
-        ]
-        problems += [
+        return [
             (f"fleet.external[{k}]", f"robot {rid} is not in [[robots]]")
             for k, rid in enumerate(self.fleet.external)
             if rid not in ids
         ]
-        used: dict[int, int] = {}
-        for rid, port in self.fleet.ports.items():
-            if port and (port in used or port == self.fleet.control_port):
-                problems.append((f"fleet.ports.{rid}", f"port {port} is given twice"))
-            used[port] = rid
-        return problems
 
     def _id_problems(self) -> list[tuple[str, str]]:
         problems, seen = [], set()
