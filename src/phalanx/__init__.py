@@ -26,7 +26,9 @@ __all__ = [
     "Comparison",
     "ControllerSignals",
     "ExportError",
+    "FleetError",
     "FollowerController",
+    "KeyFileError",
     "Measurement",
     "MetricWarning",
     "Oracle",
@@ -71,6 +73,7 @@ __all__ = [
     "register_signal",
     "replay",
     "report",
+    "run_fleet",
     "run_sweep",
     "save",
     "signal_kinds",
@@ -79,6 +82,7 @@ __all__ = [
     "solve_chunk",
     "summarize_sweep",
     "synthesize_attack",
+    "write_keys",
 ]
 
 _LAZY = {  # public name -> (private module, name there); imported on first use
@@ -90,6 +94,8 @@ _LAZY = {  # public name -> (private module, name there); imported on first use
     "Comparison": (".sweep._compare", "Comparison"),
     "ControllerSignals": (".control._base", "ControllerSignals"),
     "ExportError": ("._errors", "ExportError"),
+    "FleetError": ("._errors", "FleetError"),
+    "KeyFileError": ("._errors", "KeyFileError"),
     "FollowerController": (".control._base", "FollowerController"),
     "Measurement": (".control._base", "Measurement"),
     "Oracle": (".control._base", "Oracle"),
@@ -135,7 +141,9 @@ _LAZY = {  # public name -> (private module, name there); imported on first use
     "register_signal": ("._plugins", "register_signal"),
     "replay": (".sweep._replay", "replay"),
     "report": (".reports", "report"),
+    "run_fleet": (".fleet._orchestrator", "run_fleet"),
     "run_sweep": (".sweep._runner", "run_sweep"),
+    "write_keys": (".fleet._keys", "write_keys"),
     "save": (".io._results", "save"),
     "signal_kinds": ("._plugins", "signal_kinds"),
     "simulate": ("._simulation", "simulate"),
@@ -184,6 +192,8 @@ if TYPE_CHECKING:
         AnimationError,
         AttackError,
         ExportError,
+        FleetError,
+        KeyFileError,
         PhalanxError,
         PlotError,
         PluginError,
@@ -210,6 +220,8 @@ if TYPE_CHECKING:
     from .attack._objective import Trace as AttackTrace
     from .attack._synthesize import AttackSynthesis, synthesize_attack
     from .control._base import ControllerSignals, FollowerController, Measurement, Oracle
+    from .fleet._keys import write_keys
+    from .fleet._orchestrator import run_fleet
     from .io._animate import write_animation as animate
     from .io._export import export_result as export
     from .io._results import open_result, save

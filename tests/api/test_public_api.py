@@ -26,7 +26,9 @@ PUBLIC = [
     "Comparison",
     "ControllerSignals",
     "ExportError",
+    "FleetError",
     "FollowerController",
+    "KeyFileError",
     "Measurement",
     "MetricWarning",
     "Oracle",
@@ -71,6 +73,7 @@ PUBLIC = [
     "register_signal",
     "replay",
     "report",
+    "run_fleet",
     "run_sweep",
     "save",
     "signal_kinds",
@@ -79,6 +82,7 @@ PUBLIC = [
     "solve_chunk",
     "summarize_sweep",
     "synthesize_attack",
+    "write_keys",
 ]
 
 

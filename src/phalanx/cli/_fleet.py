@@ -79,7 +79,6 @@ def fleet(
     import phalanx as px
 
     from ..fleet._attacker import KINDS
-    from ..fleet._orchestrator import FleetOptions, run_fleet
     from ..io._atomic import write_text
     from ..io._interrupt import received
 
@@ -103,20 +102,19 @@ def fleet(
         console.print("[bold red]INSECURE[/]: the links' messages are not authenticated "
                       "(--insecure)")  # fmt: skip
     px.enable_compilation_cache()
-    options = FleetOptions(mode=mode, keys=None if keys is None else str(keys),
-                           insecure=insecure, attacker=attacker, stolen_key=stolen_key,
-                           delay=delay, lag=lag, logs=str(out / "logs"))  # fmt: skip
-    write_text(out / "scenario.toml", scn.to_toml())
     on_interrupt(f"no result.nc was written in {out}")
     failure = None
     try:
-        ds = run_fleet(scn, options, progress=not quiet)
+        ds = px.run_fleet(scn, keys=keys, insecure=insecure, mode=mode, attacker=attacker,
+                          stolen_key=stolen_key, delay=delay, lag=lag, logs=out / "logs",
+                          progress=not quiet)  # fmt: skip
     except px.SimulationError as exc:
         ds, failure = exc.dataset, exc
     except px.RunInterrupted as exc:
         if exc.dataset is None:
             raise
         px.save(exc.dataset, out / "result.nc")
+        write_text(out / "scenario.toml", scn.to_toml())
         from ..io._interrupt import Interrupted
 
         raise Interrupted(
@@ -124,6 +122,7 @@ def fleet(
             f"the samples up to t = {float(exc.dataset.time[-1]):g} s are in {out / 'result.nc'}",
         ) from None
     px.save(ds, out / "result.nc")
+    write_text(out / "scenario.toml", scn.to_toml())
     _summary(ds)
     console.print(f"wrote {out / 'result.nc'} ({ds.attrs['fleet_security']})", highlight=False)
     if failure is not None:
