@@ -12,8 +12,7 @@ import numpy as np
 import pytest
 
 import phalanx as px
-from phalanx.fleet._keys import links_of, write_keys
-from phalanx.fleet._orchestrator import FleetOptions, run_fleet
+from phalanx.fleet._keys import links_of
 
 pytestmark = pytest.mark.slow
 
@@ -30,7 +29,7 @@ def scenario():
 @pytest.fixture(scope="module")
 def keys(tmp_path_factory, scenario):
     folder = tmp_path_factory.mktemp("fleet") / "keys"
-    write_keys(folder, links_of(scenario), scenario_name=scenario.name)
+    px.write_keys(folder, links_of(scenario), scenario_name=scenario.name)
     return str(folder)
 
 
@@ -38,7 +37,7 @@ def keys(tmp_path_factory, scenario):
 def clean_run(scenario, keys):
     """The fleet without an attacker (and the in-process run of the scenario without attacks)."""
     px.enable_compilation_cache()
-    ds = run_fleet(scenario, FleetOptions(keys=keys))
+    ds = px.run_fleet(scenario, keys=keys)
     return ds, px.simulate(scenario.model_copy(update={"attacks": []}))
 
 
@@ -67,13 +66,34 @@ def test_lockstep_equals_the_in_process_sampled_run(clean_run):
     assert float(ds.packet_age.max()) == 0.0
 
 
+def test_a_mujoco_body_in_its_own_process_is_the_in_process_one():
+    """A host-stepped body (MuJoCo) moves in its robot's process by a world of its own. Each
+    follower here is a plant group of its own in process too (a timestep or an integrator of
+    its own), so both runs step the same one-robot worlds: equal to 1e-12 of each variable's
+    scale. (Robots sharing a group share one MuJoCo model in process, whose solver stops at
+    its tolerance, 1e-8, over the group: a one-robot world differs from it by that much per
+    step, docs/fleet.md.)"""
+    pytest.importorskip("mujoco", reason="the mujoco plant needs pip install -e '.[mujoco]'")
+    per_robot = {
+        "plant.kind": "mujoco",
+        "robots[2].plant.timestep": 5e-4,
+        "robots[3].plant.integrator": "rk4",
+        "robots[4].plant.integrator": "euler",
+    }
+    scenario = px.load_scenario("paper-sine", set={**SETTINGS, "sim.t_final": 0.5, **per_robot})
+    scenario = scenario.model_copy(update={"attacks": []})
+    ds = px.run_fleet(scenario, insecure=True)
+    assert ds.attrs["status"] == "ok" and "INSECURE" in ds.attrs["fleet_security"]
+    assert_same_run(ds, px.simulate(scenario), atol=1e-12, scaled=True)
+
+
 def test_a_stolen_key_forges_the_paper_attack(scenario, keys):
     """With the keys the forger's frames verify: the followers get eq. (5)'s false data, as
     in the in-process run of the attacked scenario (the secure controller is the last line).
     The attacker evaluates the attack signal in a program of its own, which rounds its last
     bit otherwise than the fused in-process program: the loop carries that to 1e-12 of each
     variable's scale (a torque of 200 N m differs by 2e-12 N m at one sample in 3010)."""
-    ds = run_fleet(scenario, FleetOptions(keys=keys, attacker="forge", stolen_key=True))
+    ds = px.run_fleet(scenario, keys=keys, attacker="forge", stolen_key=True)
     ref = px.simulate(scenario)
     assert ds.attrs["fleet_attacker"] == "forge with the stolen keys"
     assert_same_run(ds, ref, atol=1e-12, scaled=True)
@@ -83,7 +103,7 @@ def test_a_stolen_key_forges_the_paper_attack(scenario, keys):
 def test_flooding_changes_nothing_but_the_counters(scenario, keys, clean_run):
     """10^4 garbage frames per second on every link: all dropped as malformed, and the run is
     the clean run, sample for sample (the robots kept their rate: lockstep waits for none)."""
-    ds = run_fleet(scenario, FleetOptions(keys=keys, attacker="flood"))
+    ds = px.run_fleet(scenario, keys=keys, attacker="flood")
     clean, _ = clean_run
     for name in ("x", "y", "theta", "e1", "e2", "tau"):
         np.testing.assert_array_equal(ds[name].values, clean[name].values, err_msg=name)
@@ -108,7 +128,7 @@ def _mixed(scenario):
 
 
 def test_the_attacks_a_mac_does_and_does_not_stop(scenario, keys):
-    ds = run_fleet(_mixed(scenario), FleetOptions(keys=keys, attacker="scenario"))
+    ds = px.run_fleet(_mixed(scenario), keys=keys, attacker="scenario")
     t = ds.time.values
     age, rej = ds.packet_age, ds.messages_rejected.isel(time=-1)
     # 0 -> 1: nothing arrives in [1, 2): the data ages by one period per period, then is fresh
@@ -137,8 +157,89 @@ def test_the_attacks_a_mac_does_and_does_not_stop(scenario, keys):
 
 def test_a_delayed_frame_is_stale_beyond_the_maximum_age(scenario, keys):
     slow = scenario.replace({"fleet.max_age": 0.2})
-    ds = run_fleet(slow, FleetOptions(keys=keys, attacker="delay", delay=0.3))
+    ds = px.run_fleet(slow, keys=keys, attacker="delay", delay=0.3)
     last = ds.isel(time=-1).where(ds.leader >= 0, drop=True)
     np.testing.assert_array_equal(last.messages_accepted, 0)
     assert (last.messages_rejected.sel(reason="stale") > 200).all()
     assert float(ds.stale_alarm.isel(time=-1).sel(robot=1)) == 1.0
+
+
+def test_realtime_keeps_the_wall_clock_and_records_its_timing(scenario, clean_run):
+    """Realtime at 100 Hz: every period recorded, each frame's one-way latency measured, and
+    the formation as the in-process run holds it (the data is at most a period old)."""
+    ds = px.run_fleet(scenario, insecure=True, mode="realtime")
+    _, ref = clean_run
+    assert ds.attrs["fleet_security"].startswith("INSECURE")
+    assert ds.sizes["time"] == T_FINAL * 100 + 1
+    fol = ds.where(ds.leader >= 0, drop=True)
+    latency = fol.latency.values[1:]  # the first period may have none yet
+    # a shared machine's scheduler may hold a frame past its period (the benchmark measures
+    # the figures on a quiet one): some periods have none, none is older than max_age
+    assert np.isfinite(latency).mean() > 0.5 and np.nanmin(latency) > 0.0
+    assert np.nanmax(latency) < ds.attrs["fleet_max_age"]
+    assert set(np.unique(ds.deadline_missed.values)) <= {0.0, 1.0}
+    assert float(ds.compute_time.min()) > 0.0
+    assert ds.attrs["fleet_latency_p99_us"] >= ds.attrs["fleet_latency_p50_us"] > 0.0
+    rms = float(np.sqrt((fol.e1**2).mean()))
+    rms_ref = float(np.sqrt((ref.e1**2).mean()))
+    assert abs(rms - rms_ref) < 0.05 * rms_ref
+
+
+def test_a_robot_started_by_hand_and_lost_midway(scenario, keys, tmp_path):
+    """[fleet] external: robot 1 is started by hand (`phalanx fleet-robot`), then killed while
+    the run steps. With on_robot_loss = "continue" the run goes on: the loss is recorded with
+    its time, robot 1's body stays where it was, its follower 3 holds its last data, which
+    grows stale (the alarm rises after max_age), and the other links carry on."""
+    import os
+    import signal
+    import socket
+    import subprocess
+    import sys
+    import threading
+    import time
+    from pathlib import Path
+
+    with socket.socket() as s:  # a free port for the orchestrator, known in advance
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    lossy = scenario.replace({
+        "sim.t_final": 20.0, "fleet.external": [1], "fleet.control_port": port,
+        "fleet.on_robot_loss": "continue",
+    })  # fmt: skip
+    phalanx = str(Path(sys.executable).with_name("phalanx"))
+    hand = subprocess.Popen([phalanx, "fleet-robot", "1", "--connect", f"tcp://127.0.0.1:{port}",
+                             "--keys", keys], stderr=subprocess.PIPE, text=True)  # fmt: skip
+    lines: list[str] = []
+
+    def kill_when_stepping():
+        assert hand.stderr is not None
+        for line in hand.stderr:
+            lines.append(line)
+            if "built and compiled" in line:
+                time.sleep(2.0)
+                os.kill(hand.pid, signal.SIGKILL)
+                return
+
+    killer = threading.Thread(target=kill_when_stepping, daemon=True)
+    killer.start()
+    try:
+        ds = px.run_fleet(lossy, keys=keys)
+    finally:
+        if hand.poll() is None:
+            hand.kill()
+        hand.wait(10)
+    assert ds.attrs["status"] == "ok", ds.attrs["failure"]
+    assert ds.attrs["fleet_lost"].startswith("robot 1 at t = ")
+    lost_at = float(ds.attrs["fleet_lost"].split("= ")[1].split(" s")[0])
+    assert 0.0 < lost_at < 20.0
+    t = ds.time.values
+    after = t >= lost_at
+    np.testing.assert_array_equal(ds.robot_lost.sel(robot=1).values, after.astype(float))
+    x1 = ds.x.sel(robot=1).values[after]
+    assert np.all(x1 == x1[0])  # at rest where it was
+    age3 = ds.packet_age.sel(robot=3).values
+    assert age3[-1] > 20.0 - lost_at - 0.02
+    stale = ds.stale_alarm.sel(robot=3).values
+    assert stale[-1] == 1.0 and stale[~after].max() == 0.0
+    assert float(ds.packet_age.sel(robot=2).max()) == 0.0  # 0 -> 2 carries on
+    assert np.isfinite(ds.e1.sel(robot=3).values).all()
