@@ -22,6 +22,7 @@ nav:
   - Hardening the secure controller: hardening.md
   - Worst-case attacks: attacks.md
   - Robots as they are built: hardware.md
+  - Robots as processes on a network (fleet): fleet.md
   - The robot as a MuJoCo body (draft): mujoco.md
   - Findings: findings.md
   - API reference: api.md
