@@ -292,9 +292,10 @@ def test_sigkill_while_the_robots_start_leaves_none_behind(fleet, keys):
 @pytest.mark.timeout(400)
 def test_a_missing_key_file_stops_the_run_before_it_starts(tmp_path, keys):
     """The manifest lists link-1-3.key, which is gone: robots 1 and 3 refuse to start (they
-    load the keys of their links before all else), and so does the run."""
+    load the keys of their links before all else), and so does the run. Without
+    sim.control_rate (paper-sine has none), the command gives the robots 100 Hz and says so."""
     (keys / "link-1-3.key").unlink()
-    run = Fleet(tmp_path, keys, "--set", "sim.t_final=3", "--set", "sim.control_rate=100", "-q")
+    run = Fleet(tmp_path, keys, "--set", "sim.t_final=3", "-q")
     seen: set[Process] = set()
     try:
         deadline = time.monotonic() + 300
@@ -314,6 +315,7 @@ def test_a_missing_key_file_stops_the_run_before_it_starts(tmp_path, keys):
     ), err
     assert str(keys / "link-1-3.key") in lines[0] and "missing" in lines[0], err
     assert not (run.out / "result.nc").exists()
+    assert "the robots' computers run at 100 Hz" in run.stdout.read_text(), run.stdout.read_text()
     assert len(seen) >= ROBOTS, [_cmdline(p) for p, _ in seen]  # it had started them
     _assert_all_gone(seen, keys)
 

@@ -18,6 +18,9 @@ SetOption = Annotated[
 ]
 
 
+DEFAULT_RATE = 100.0  # [Hz] a fleet's control rate where the scenario has none
+
+
 def register(app: typer.Typer) -> None:
     app.command("keys")(reports_errors(keys))
     app.command("fleet")(reports_errors(fleet))
@@ -97,6 +100,10 @@ def fleet(
         raise fail(f"--keys {keys}: no such folder (write it with `phalanx keys {keys} "
                    f"--scenario {scenario}`)")  # fmt: skip
     scn = px.load_scenario(scenario, set=set_ or [])
+    if scn.sim.control_rate is None:  # a fleet is digital: its computers need a rate
+        scn = px.load_scenario(scenario, set=[*(set_ or []), f"sim.control_rate={DEFAULT_RATE:g}"])
+        console.print(f"sim.control_rate is not set: the robots' computers run at "
+                      f"{DEFAULT_RATE:g} Hz (--set sim.control_rate=RATE to choose)")  # fmt: skip
     out = writable_dir(out)
     if insecure:
         console.print("[bold red]INSECURE[/]: the links' messages are not authenticated "
