@@ -30,6 +30,8 @@ CASES = [  # (name, what, run_fleet keywords; None: the in-process run)
                                                          "stolen_key": True}),
     ("replay-keys", "frames 1 s old in place of each frame, keys", {"attacker": "replay",
                                                                     "lag": 1.0}),
+    ("replay-window", "frames 0.2 s old (inside max_age and the window), keys",
+     {"attacker": "replay", "lag": 0.2}),
     ("delay-keys", "every frame held 0.1 s, keys", {"attacker": "delay", "delay": 0.1}),
     ("drop-keys", "denial of service on every attacked link, keys", {"attacker": "drop"}),
 ]  # fmt: skip
