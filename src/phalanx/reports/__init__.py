@@ -19,10 +19,15 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import xarray as xr
 
 from .._errors import ResultError
+
+if TYPE_CHECKING:
+    from ..analysis._metrics import WindowSpec
+    from ..sweep._compare import Comparison
 
 __all__ = ["report"]
 
@@ -64,7 +69,12 @@ def _default_out(path: Path, kind: str) -> Path:
     return path.parent / REPORT_NAME
 
 
-def report(source, out: str | os.PathLike | None = None, *, window=None) -> Path:
+def report(
+    source: str | os.PathLike | xr.Dataset | Comparison,
+    out: str | os.PathLike | None = None,
+    *,
+    window: WindowSpec = None,
+) -> Path:
     """Write the interactive HTML report of a result and return its path.
 
     Args:
@@ -91,8 +101,9 @@ def report(source, out: str | os.PathLike | None = None, *, window=None) -> Path
             )
         return run_report(source, target or Path(REPORT_NAME), "a Dataset in memory", window)
     if all(hasattr(source, a) for a in ("results", "frame", "report_markdown")):
+        comparison: Any = source  # a px.Comparison, or anything shaped like one
         return compare_report(
-            source.results, source.frame, source.report_markdown,
+            comparison.results, comparison.frame, comparison.report_markdown,
             target or Path(REPORT_NAME), "a Comparison in memory",
         )  # fmt: skip
     if not isinstance(source, str | os.PathLike):
