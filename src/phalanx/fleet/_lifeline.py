@@ -24,3 +24,23 @@ def die_with_parent() -> None:
     parent = os.environ.get(PARENT)
     if parent is not None and parent.isdigit() and os.getppid() != int(parent):
         os._exit(1)  # orphaned already
+
+
+def boot_id() -> str:
+    """This machine's boot: two processes with the same one share a kernel, so a pid of one
+    names a process of the other ("" where there is no such file: not Linux)."""
+    try:
+        with open("/proc/sys/kernel/random/boot_id") as f:
+            return f.read().strip()
+    except OSError:
+        return ""
+
+
+def pid_alive(pid: int) -> bool:
+    """Whether a process of that pid runs here (a zombie counts as ended)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            state = f.read().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return False
+    return state not in ("Z", "X")

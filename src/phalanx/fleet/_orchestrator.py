@@ -26,7 +26,7 @@ import numpy as np
 import xarray as xr
 
 from .._errors import FleetError, RunInterrupted, ScenarioError
-from ._lifeline import PARENT
+from ._lifeline import PARENT, boot_id, pid_alive
 from ._robot_process import EXIT_REFUSED
 from ._transport import Control
 
@@ -105,6 +105,7 @@ class Orchestrator:
         self.children: dict[str, _Child] = {}
         self.inboxes: dict[str, str] = {}
         self.pids: dict[str, int] = {}
+        self.local_pids: dict[str, int] = {}  # robots started by hand on this machine
         self.created = time.monotonic()
 
     # ------------------------------------------------------------------------- processes
@@ -160,9 +161,21 @@ class Orchestrator:
         self.ctx.destroy(linger=0)
 
     def _dead(self) -> list[str]:
-        return [
-            n for n, c in self.children.items() if c.proc is not None and c.proc.poll() is not None
-        ]
+        """The processes that ended: the children, and the robots started by hand on this
+        machine (same boot: their pid is checked, so that their end is seen at once, not
+        after `timeout`)."""
+        out = []
+        for n, c in self.children.items():
+            if c.proc is not None:
+                if c.proc.poll() is not None:
+                    out.append(n)
+            elif n in self.local_pids and not pid_alive(self.local_pids[n]):
+                out.append(n)
+        return out
+
+    def _exit_code(self, name: str) -> int | str:
+        proc = self.children[name].proc
+        return "unknown: started by hand" if proc is None else proc.returncode
 
     def receive(self, wanted: set[str], kind: str, t: float, lossy: bool = False
                 ) -> dict[str, dict]:  # fmt: skip
@@ -185,7 +198,7 @@ class Orchestrator:
                 wanted = wanted - set(dead)
                 continue
             if dead:
-                codes = {n: self.children[n].proc.returncode for n in dead}  # type: ignore[union-attr]
+                codes = {n: self._exit_code(n) for n in dead}
                 if any(c == EXIT_REFUSED for c in codes.values()):
                     raise FleetError(f"{', '.join(dead)} refused to start (see its log)")
                 raise RobotLost(f"{', '.join(dead)} ended (exit {codes})")
@@ -215,6 +228,8 @@ class Orchestrator:
             self.inboxes[name] = body["inbox"]
             self.worlds[name] = body.get("world", "")
             self.pids[name] = int(body["pid"])
+            if self.children[name].proc is None and body.get("boot") and body["boot"] == boot_id():
+                self.local_pids[name] = int(body["pid"])
         attacked = self.attacked_links()
         routes = {}
         for s, lead in enumerate(self.loop.leaders):
