@@ -21,6 +21,7 @@ import time
 from pathlib import Path
 
 import pytest
+from _proc import Process, alive, descendants, naming
 
 import phalanx as px
 
@@ -38,64 +39,10 @@ STEPPING = 3.0  # [s] after every robot has compiled: the run is stepping
 GONE_WITHIN = 5.0  # [s] for the processes of a run to end after the command did
 
 
-# ------------------------------------------------------------------------------- /proc
-def _stat(pid: int) -> tuple[str, int, int] | None:
-    """(state, parent's pid, start time) of a process; None if there is none of that pid."""
-    try:
-        text = Path(f"/proc/{pid}/stat").read_text()
-    except (FileNotFoundError, ProcessLookupError):
-        return None
-    fields = text[text.rindex(")") + 2 :].split()  # after "pid (comm) "
-    return fields[0], int(fields[1]), int(fields[19])
-
-
-Process = tuple[int, int]  # (pid, start time): a pid that was reused is another process
-
-
-def _descendants(pid: int) -> set[Process]:
-    """The living processes `pid` started, and theirs."""
-    parents: dict[int, list[Process]] = {}
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit() and (st := _stat(int(entry.name))) and st[0] != "Z":
-            parents.setdefault(st[1], []).append((int(entry.name), st[2]))
-    out: set[Process] = set()
-    todo = [pid]
-    while todo:
-        for child in parents.get(todo.pop(), []):
-            out.add(child)
-            todo.append(child[0])
-    return out
-
-
-def _alive(processes: set[Process]) -> set[Process]:
-    """Those of `processes` still running (a zombie has ended: only its exit status is left)."""
-    out = set()
-    for pid, start in processes:
-        st = _stat(pid)
-        if st is not None and st[0] != "Z" and st[2] == start:
-            out.add((pid, start))
-    return out
-
-
-def _naming(text: str) -> set[Process]:
-    """The living processes whose command line holds `text` (a run's own keys folder)."""
-    out = set()
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            cmdline = (entry / "cmdline").read_bytes().decode(errors="replace")
-        except OSError:
-            continue
-        if text in cmdline and (st := _stat(int(entry.name))) and st[0] != "Z":
-            out.add((int(entry.name), st[2]))
-    return out
-
-
 def _assert_all_gone(processes: set[Process], keys: Path) -> None:
     """Within GONE_WITHIN s none of `processes` runs, nor any process started with `keys`."""
     deadline = time.monotonic() + GONE_WITHIN
-    while (left := _alive(processes) | _naming(str(keys))) and time.monotonic() < deadline:
+    while (left := alive(processes) | naming(str(keys))) and time.monotonic() < deadline:
         time.sleep(0.1)
     assert not left, {pid: _cmdline(pid) for pid, _ in left}
 
@@ -243,7 +190,7 @@ def test_a_signal_keeps_the_samples_and_ends_every_process(fleet, keys, signum, 
     robots are in sessions of their own and leave the interrupt to the orchestrator). The
     run's sockets, meanwhile, are on loopback only."""
     fleet.wait_stepping()
-    children = _descendants(fleet.proc.pid)
+    children = descendants(fleet.proc.pid)
     assert len(children) == ROBOTS, [_cmdline(p) for p, _ in children]
     _assert_loopback_only(fleet.proc.pid, children)
     fleet.proc.send_signal(signum)
@@ -267,7 +214,7 @@ def test_sigkill_of_the_command_leaves_no_robot_behind(fleet, keys):
     """SIGKILL gives the orchestrator no time to stop anything: each robot gets SIGTERM from
     the kernel when its parent ends (PR_SET_PDEATHSIG)."""
     fleet.wait_stepping()
-    children = _descendants(fleet.proc.pid)
+    children = descendants(fleet.proc.pid)
     assert len(children) == ROBOTS, [_cmdline(p) for p, _ in children]
     fleet.proc.kill()
     assert fleet.wait() == -signal.SIGKILL
@@ -281,7 +228,7 @@ def test_sigkill_while_the_robots_start_leaves_none_behind(fleet, keys):
     deadline = time.monotonic() + 60.0
     children: set[Process] = set()
     while len(children) < ROBOTS and time.monotonic() < deadline:
-        children = _descendants(fleet.proc.pid)
+        children = descendants(fleet.proc.pid)
         time.sleep(0.005)
     assert len(children) == ROBOTS
     fleet.proc.kill()
@@ -300,7 +247,7 @@ def test_a_missing_key_file_stops_the_run_before_it_starts(tmp_path, keys):
     try:
         deadline = time.monotonic() + 300
         while run.proc.poll() is None and time.monotonic() < deadline:
-            seen |= _descendants(run.proc.pid)
+            seen |= descendants(run.proc.pid)
             time.sleep(0.1)
         code = run.wait(10)
     finally:
