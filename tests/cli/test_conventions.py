@@ -79,5 +79,6 @@ def test_every_option_with_a_physical_value_names_its_unit():
             if param.param_type_name != "option" or param.is_flag:
                 continue
             text = (param.help or "").lower()
-            if any(word in text for word in ("length", "time", "resolution", "per second")):
+            words = r"length|(?<!real)time|resolution|per second"  # "realtime" is a mode
+            if re.search(words, text):
                 assert re.search(r"\[[^\]]+\]|'t0:t1' in seconds", text), (name, param.name)

@@ -60,7 +60,8 @@ def fleet(
         bool, typer.Option("--insecure", help="No keys: messages are not authenticated.")
     ] = False,
     mode: Annotated[
-        str, typer.Option("--mode", help="lockstep (simulated time) or realtime (wall clock).")
+        str,
+        typer.Option("--mode", help="lockstep (the simulated clock) or realtime (the wall clock)."),
     ] = "lockstep",
     attacker: Annotated[
         str | None,
