@@ -26,12 +26,14 @@ def die_with_parent() -> None:
         os._exit(1)  # orphaned already
 
 
-def boot_id() -> str:
-    """This machine's boot: two processes with the same one share a kernel, so a pid of one
-    names a process of the other ("" where there is no such file: not Linux)."""
+def pid_space() -> str:
+    """Where this process's pid means something: the kernel's boot id and the pid namespace.
+    Two processes with the same one name each other by pid (a container on the same kernel
+    has another namespace). "" where there is no /proc (not Linux)."""
     try:
         with open("/proc/sys/kernel/random/boot_id") as f:
-            return f.read().strip()
+            boot = f.read().strip()
+        return f"{boot}/{os.readlink('/proc/self/ns/pid')}"
     except OSError:
         return ""
 

@@ -26,7 +26,7 @@ import numpy as np
 import xarray as xr
 
 from .._errors import FleetError, RunInterrupted, ScenarioError
-from ._lifeline import PARENT, boot_id, pid_alive
+from ._lifeline import PARENT, pid_alive, pid_space
 from ._robot_process import EXIT_REFUSED
 from ._transport import Control
 
@@ -162,8 +162,8 @@ class Orchestrator:
 
     def _dead(self) -> list[str]:
         """The processes that ended: the children, and the robots started by hand on this
-        machine (same boot: their pid is checked, so that their end is seen at once, not
-        after `timeout`)."""
+        machine and in this pid namespace (their pid is checked, so that their end is seen at
+        once, not after `timeout`)."""
         out = []
         for n, c in self.children.items():
             if c.proc is not None:
@@ -228,7 +228,8 @@ class Orchestrator:
             self.inboxes[name] = body["inbox"]
             self.worlds[name] = body.get("world", "")
             self.pids[name] = int(body["pid"])
-            if self.children[name].proc is None and body.get("boot") and body["boot"] == boot_id():
+            space = body.get("pid_space")
+            if self.children[name].proc is None and space and space == pid_space():
                 self.local_pids[name] = int(body["pid"])
         attacked = self.attacked_links()
         routes = {}

@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from ._lifeline import boot_id, die_with_parent
+from ._lifeline import die_with_parent, pid_space
 from ._transport import Inbox, Outbox, Station
 
 MARK = b"PXMK"  # the lockstep mark: MARK | sender u16 | receiver u16 | event u64
@@ -249,7 +249,7 @@ def run_robot(rid: int, connect: str, keys_dir: str | None, host: str = "127.0.0
     try:
         station.send({"type": "hello", "robot": rid, "inbox": inbox.endpoint,
                       "world": world.endpoint, "pid": os.getpid(),
-                      "boot": boot_id()})  # fmt: skip
+                      "pid_space": pid_space()})  # fmt: skip
         config = station.receive(120.0)
         if config is None or config.get("type") != "config":
             print(f"phalanx fleet-robot {rid}: no configuration from {connect}", file=sys.stderr)
