@@ -127,6 +127,7 @@ class Attacker:
         from ..scenario._load import parse_toml, validate_scenario
         from ..sim._sampled import run_event_table
         from . import _wire as W
+        from ._robot import time_program
 
         self.W, self.station, self.inbox = W, station, inbox
         enable_compilation_cache()
@@ -148,9 +149,7 @@ class Attacker:
 
             self.keys = load_keys(config["keys"], links)
         self.own_key = secrets.token_bytes(32)  # what a forger without the keys signs with
-        attacks = loop.attacks  # compiled once: an eager evaluation per frame costs ms
-        with jax.enable_x64(True):
-            self.attacks = jax.jit(lambda t: attacks(t)).lower(np.float64(0.0)).compile()
+        self.attacks = time_program(loop.attacks)  # compiled once, as the record's
         self.flood = round(float(config["flood_rate"]) * self.period)
         self.captured: dict[tuple, collections.deque] = {
             k: collections.deque(maxlen=100_000) for k in links
@@ -161,10 +160,7 @@ class Attacker:
         self.rng = np.random.default_rng(secrets.randbits(64))
 
     def false_data(self, link, t: float) -> np.ndarray:
-        import jax
-
-        with jax.enable_x64(True):
-            return np.asarray(self.attacks(np.float64(t)))[self.slot[link]]
+        return self.attacks(t)[self.slot[link]]
 
     def _forge(self, link, frame: bytes, t: float) -> bytes | None:
         W = self.W

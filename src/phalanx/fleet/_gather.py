@@ -189,12 +189,10 @@ class Gatherer:
         attacks = o.attacked_built.loop.attacks
         mask = np.zeros((self.n_f, 1))
         mask[forged_links(o)] = 1.0
-        with jax.enable_x64(True):  # compiled once: eagerly, each call costs milliseconds
-            compiled = jax.jit(lambda t: attacks(t)).lower(np.float64(0.0)).compile()
+        attack_at = R.time_program(attacks)
 
         def at(t: float) -> np.ndarray:
-            with jax.enable_x64(True):
-                return np.asarray(compiled(np.float64(t))) * mask
+            return attack_at(t) * mask
 
         return at
 

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 from typing import Any, NamedTuple
 
-import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -35,8 +34,7 @@ from ..robots._kinematics import unicycle_rates
 from ..robots._leader import VelocityProfile
 from ..scenario._build import BuiltScenario
 from ..sim._packing import Layout
-from ..sim._solvers import FIXED_SOLVERS
-from ..sim._step import control_step, initial_state
+from ..sim._step import control_step, fixed_steps, initial_state
 
 
 def _row(tree, i: int):
@@ -259,22 +257,6 @@ def _body_rates(t, z: _Body, args) -> _Body:
     return _Body(d_plant, d_motors, d_angles)
 
 
-def _fixed_steps(rates, z, t0, dt, args, solver_name: str, n: int):
-    """`n` steps of the fixed plant solver over [t0, t0 + dt], as sim/_step's bodies."""
-    solver = FIXED_SOLVERS[solver_name]()
-    term = diffrax.ODETerm(rates)
-    h = dt / n
-
-    def one(k, z):
-        t_a = t0 + k * h
-        t_b = t_a + h
-        state = solver.init(term, t_a, t_b, z, args)
-        z_next, *_ = solver.step(term, t_a, t_b, z, args, state, made_jump=False)
-        return z_next
-
-    return jax.lax.fori_loop(0, n, one, z) if n > 1 else one(0, z)
-
-
 def first_controller_state(part: FollowerPart, lead: Truth, received: Array, pose: Array,
                            velocity: Array) -> Any:  # fmt: skip
     """The controller's state at t = 0 from exact sensors and the first leader data it
@@ -320,7 +302,7 @@ def follower_event(part: FollowerPart, s: FollowerState, t: Array, dt: Array, du
     row = _row_at(part, t, geom, exact, signals, tau, used, used_sent, s.motors, measured,
                   _alarms(geom.l[0], pose, velocity, s, guards))  # fmt: skip
     body = _Body(s.plant, s.motors, s.angles)
-    body = _fixed_steps(_body_rates, body, t, dt, (part, ctrl, tau), part.plant_solver, part.n_sub)
+    body = fixed_steps(_body_rates, body, t, dt, (part, ctrl, tau), part.plant_solver, part.n_sub)
     plant = body.plant
     if part.plant_stepping == "step":  # a discrete step from the state at t
         command = _applied(part, tau, s.motors)
@@ -384,7 +366,7 @@ def leader_event(part: LeaderPart, pose: Array, t: Array, dt: Array, t_next: Arr
     """The root leader `dt` after the event at `t`: (its pose, its truth at the next event's
     time `t_next`, which the table gives: t + dt may round otherwise, and the step into a
     jump ends a float before it)."""
-    new = _fixed_steps(_leader_rates, pose, t, dt, part.motion, part.plant_solver, part.n_sub)
+    new = fixed_steps(_leader_rates, pose, t, dt, part.motion, part.plant_solver, part.n_sub)
     return new, Truth(new, part.motion(t_next))
 
 
@@ -556,6 +538,20 @@ class FollowerProgram:
 
     def state(self) -> FollowerState:
         return self.layout.unpack(self.buffers)
+
+
+def time_program(signal) -> Any:
+    """`signal(t)` as one compiled call of a float64 time, returning numpy (an eager
+    evaluation costs milliseconds). The attacker's false data and the record of what it sent
+    are both this program, so they round alike."""
+    with jax.enable_x64(True):
+        compiled = jax.jit(lambda t: signal(t)).lower(np.float64(0.0)).compile()
+
+    def at(t: float) -> np.ndarray:
+        with jax.enable_x64(True):
+            return np.asarray(compiled(np.float64(t)))
+
+    return at
 
 
 def _unpacked(floats, ints) -> tuple[Any, ...]:

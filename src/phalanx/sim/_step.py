@@ -299,9 +299,16 @@ def _bodies_rates(t: Array, z: Bodies, args) -> Bodies:
 
 def _integrate_bodies(loop, hw, ctrl, tau, z: Bodies, t0, dt, stepping: Stepping, n: int):
     """`n` fixed steps of the plant solver over [t0, t0 + dt] (dt = 0: unchanged)."""
-    solver = FIXED_SOLVERS[stepping.plant_solver]()
-    term = diffrax.ODETerm(_bodies_rates)  # type: ignore[arg-type]
     args = (loop, hw, ctrl, tau)
+    return fixed_steps(_bodies_rates, z, t0, dt, args, stepping.plant_solver, n)
+
+
+def fixed_steps(rates, z, t0, dt, args, solver_name: str, n: int):
+    """`n` steps of the fixed-step solver `solver_name` (FIXED_SOLVERS) of dz/dt =
+    rates(t, z, args) over [t0, t0 + dt]: the bodies' integration between sampling instants
+    (here for the fleet, fleet/_robot.py for one robot)."""
+    solver = FIXED_SOLVERS[solver_name]()
+    term = diffrax.ODETerm(rates)
     h = dt / n
 
     def one(k, z):
