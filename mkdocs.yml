@@ -21,6 +21,7 @@ nav:
   - Conventions: conventions.md
   - Hardening the secure controller: hardening.md
   - Worst-case attacks: attacks.md
+  - Attack detection on board: detection.md
   - Robots as they are built: hardware.md
   - Robots as processes on a network (fleet): fleet.md
   - The robot as a MuJoCo body (draft): mujoco.md

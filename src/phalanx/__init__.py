@@ -23,8 +23,12 @@ __all__ = [
     "AttackSynthesis",
     "AttackTrace",
     "BuiltScenario",
+    "Calibration",
     "Comparison",
     "ControllerSignals",
+    "DetectionError",
+    "DetectionStudy",
+    "Detector",
     "ExportError",
     "FleetError",
     "FollowerController",
@@ -56,10 +60,13 @@ __all__ = [
     "build",
     "bundled_scenarios",
     "bundled_sweeps",
+    "calibrate_detector",
     "compare",
     "controller_kinds",
+    "detector_kinds",
     "enable_compilation_cache",
     "env",
+    "evaluate_detectors",
     "export",
     "load_scenario",
     "load_sweep",
@@ -69,6 +76,7 @@ __all__ = [
     "plant_kinds",
     "plots",
     "register_controller",
+    "register_detector",
     "register_plant",
     "register_signal",
     "replay",
@@ -86,6 +94,14 @@ __all__ = [
 ]
 
 _LAZY = {  # public name -> (private module, name there); imported on first use
+    "detector_kinds": ("._plugins", "detector_kinds"),
+    "register_detector": ("._plugins", "register_detector"),
+    "evaluate_detectors": (".detection._evaluate", "evaluate"),
+    "calibrate_detector": (".detection._calibrate", "calibrate"),
+    "Detector": (".detect._detectors", "Detector"),
+    "DetectionStudy": (".detection._evaluate", "DetectionStudy"),
+    "DetectionError": ("._errors", "DetectionError"),
+    "Calibration": (".detection._calibrate", "Calibration"),
     "AnimationError": ("._errors", "AnimationError"),
     "AttackError": ("._errors", "AttackError"),
     "AttackSynthesis": (".attack._synthesize", "AttackSynthesis"),
@@ -191,6 +207,7 @@ if TYPE_CHECKING:
     from ._errors import (
         AnimationError,
         AttackError,
+        DetectionError,
         ExportError,
         FleetError,
         KeyFileError,
@@ -207,8 +224,10 @@ if TYPE_CHECKING:
     )
     from ._plugins import (
         controller_kinds,
+        detector_kinds,
         plant_kinds,
         register_controller,
+        register_detector,
         register_plant,
         register_signal,
         signal_kinds,
@@ -220,6 +239,11 @@ if TYPE_CHECKING:
     from .attack._objective import Trace as AttackTrace
     from .attack._synthesize import AttackSynthesis, synthesize_attack
     from .control._base import ControllerSignals, FollowerController, Measurement, Oracle
+    from .detect._detectors import Detector
+    from .detection._calibrate import Calibration
+    from .detection._calibrate import calibrate as calibrate_detector
+    from .detection._evaluate import DetectionStudy
+    from .detection._evaluate import evaluate as evaluate_detectors
     from .fleet._keys import write_keys
     from .fleet._orchestrator import run_fleet
     from .io._animate import write_animation as animate

@@ -84,6 +84,11 @@ class PlotError(PhalanxError):
     """A figure that cannot be drawn as asked (e.g. the wrong number of axes)."""
 
 
+class DetectionError(PhalanxError):
+    """A detector, calibration or detection study that cannot be set up as asked (an unknown
+    kind, a bad option, a false-alarm rate the runs cannot measure)."""
+
+
 class AttackError(PhalanxError):
     """An attack synthesis that cannot be set up as asked (reach, budget, objective, options)
     or resumed (`phalanx attack --resume` of another problem)."""

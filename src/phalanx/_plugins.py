@@ -13,9 +13,9 @@ as float64 arrays, which may differ per robot and be differentiated; ints, bools
 unchanged, to be declared static). Robots of equal structure are stacked and vmapped.
 
 An installed package registers its kinds through the entry-point groups `phalanx.controllers`,
-`phalanx.plants` and `phalanx.signals` (the name is the kind, the value a function without
-arguments that calls the register function), loaded when a scenario first names the kind; see
-examples/plugin-controller/ and docs/plugins.md.
+`phalanx.plants`, `phalanx.signals` and `phalanx.detectors` (the name is the kind, the value a
+function without arguments that calls the register function), loaded when a scenario first
+names the kind; see examples/plugin-controller/ and docs/plugins.md.
 """
 
 from __future__ import annotations
@@ -74,6 +74,24 @@ def register_signal(
     _registry.signals.register(kind, signal, options, build)
 
 
+def register_detector(
+    kind: str,
+    detector: type,
+    options: type[pydantic.BaseModel],
+    *,
+    build: Callable[[Any, float], Any] | None = None,
+) -> None:
+    """Make `[detector] kind = "<kind>"` usable in scenarios, `phalanx calibrate` and
+    `phalanx detect`.
+
+    `detector`: a `phalanx.Detector` subclass (its `threshold` field, `init`, `update` and,
+    if it keeps memory across an alarm, `after_alarm`); `options`: a pydantic model of its own
+    scenario keys (the [detector] table's threshold, calibration and residual keys are
+    phalanx's); `build(options, threshold)`: the detector from its options (default: the
+    fields by name)."""
+    _registry.detectors.register(kind, detector, options, build)
+
+
 def controller_kinds() -> tuple[str, ...]:
     """Every controller kind a scenario can name: phalanx's own, registered and installed."""
     return _registry.controllers.names()
@@ -87,3 +105,8 @@ def plant_kinds() -> tuple[str, ...]:
 def signal_kinds() -> tuple[str, ...]:
     """Every signal kind a scenario can name."""
     return _registry.signals.names()
+
+
+def detector_kinds() -> tuple[str, ...]:
+    """Every detector kind a scenario's [detector] table can name."""
+    return _registry.detectors.names()

@@ -238,6 +238,19 @@ def _by_name_plant(implementation: type) -> Callable[..., Any]:
     return build
 
 
+DETECTOR_TABLE_KEYS = ("threshold", "calibration", "process_noise", "heading_noise", "floor")
+
+
+def _by_name_detector(implementation: type) -> Callable[..., Any]:
+    def build(table, threshold):
+        fields = _fields(table)
+        for common in DETECTOR_TABLE_KEYS:
+            fields.pop(common, None)  # the [detector] table's own keys, not the detector's
+        return implementation(threshold=threshold, **fields)
+
+    return build
+
+
 def _by_name_signal(implementation: type) -> Callable[..., Any]:
     def build(table, t_final):
         return implementation(**_fields(table))
@@ -268,4 +281,12 @@ signals = Registry(
     base="phalanx._signals:Signal",
     table_base="phalanx.scenario._kinds:SignalTable",
     default_build=_by_name_signal,
+)
+detectors = Registry(
+    what="detector",
+    group="phalanx.detectors",
+    builtins="phalanx.scenario._detectors",
+    base="phalanx.detect._detectors:Detector",
+    table_base="phalanx.scenario._kinds:DetectorTable",
+    default_build=_by_name_detector,
 )

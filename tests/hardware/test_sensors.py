@@ -87,3 +87,20 @@ def test_motors_saturate_and_lag():
         x = x + dt * act.motor_rates(cmd, x)
         t += dt
     np.testing.assert_allclose(x[0], np.array([5.0, -3.0]) * (1 - np.exp(-1)), rtol=1e-3)
+
+
+def test_quantisers_are_rounded_exactly_and_differentiated_straight_through():
+    import jax
+    import jax.numpy as jnp
+
+    from phalanx.hardware._sensors import quantise, straight_floor
+
+    with jax.enable_x64(True):
+        x = jnp.linspace(-3.0, 3.0, 101)
+        q = jnp.full(101, 0.25)
+        assert (quantise(x, q) == jnp.round(x / 0.25) * 0.25).all()  # the values: round's
+        assert (straight_floor(x) == jnp.floor(x)).all()
+        # the derivative: 1 (0 would cut the follower's own motion out of the loop's gradient)
+        assert (jax.vmap(jax.grad(lambda s: quantise(s, jnp.asarray(0.25))))(x) == 1.0).all()
+        assert (jax.vmap(jax.grad(straight_floor))(x) == 1.0).all()
+        assert jax.grad(lambda s: quantise(s, jnp.asarray(0.0)))(0.3) == 1.0  # unquantised

@@ -44,6 +44,7 @@ class Trace(NamedTuple):
     e2: Array
     tau: Array  # (T, F, 2)
     attack: Array  # (T, F, 3) the false data received, fields (theta, v, omega)
+    statistic: Array | None = None  # (T, F) the on-board detector's statistic, if one runs
 
 
 def trace_of_dataset(ds: xr.Dataset) -> Trace:
@@ -57,6 +58,9 @@ def trace_of_dataset(ds: xr.Dataset) -> Trace:
         jnp.asarray(
             np.stack([f[f"attack_{n}"].transpose("time", "robot").values for n in _VARS], -1)
         ),
+        None
+        if "detector_statistic" not in ds
+        else jnp.asarray(f.detector_statistic.transpose("time", "robot").values),
     )
 
 

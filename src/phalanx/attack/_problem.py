@@ -27,6 +27,7 @@ from ._objective import Objective, Trace, trace_of_dataset
 from ._reach import Reach
 from ._rollout import GradientOptions, Rollout, RunStatus
 from ._sampled_rollout import SampledRollout
+from ._stealth import Stealth
 
 
 def with_controller(scn: Scenario, kind: str) -> Scenario:
@@ -71,9 +72,14 @@ class Loss:
     of the sampled loop's compiled gradient)."""
 
     objective: Objective
+    stealth: Stealth | None = None  # the detector's statistic kept below its threshold
 
     def __call__(self, trace: Trace) -> Array:
-        return -self.objective.sense * self.objective(trace)
+        loss = -self.objective.sense * self.objective(trace)
+        if self.stealth is not None:
+            assert trace.statistic is not None  # the scenario runs the detector
+            loss = loss + self.stealth.penalty(trace.statistic)
+        return loss
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -87,6 +93,7 @@ class AttackProblem:
     objective: Objective
     rollout: Rollout | SampledRollout  # differentiated settings (checkpoints)
     forward: Rollout | SampledRollout  # the scenario's own settings
+    stealth: Stealth | None = None  # an attack no alarm of the scenario's [detector] sees
 
     @classmethod
     def create(
@@ -97,6 +104,7 @@ class AttackProblem:
         basis: Basis,
         objective_fn: Callable[[BuiltScenario], Objective],
         gradient: GradientOptions,
+        stealthy: bool = False,
     ) -> AttackProblem:
         basis.check(budget)
         z0 = np.zeros((len(reach.channels), basis.n_params(reach)))
@@ -118,7 +126,14 @@ class AttackProblem:
         engine = SampledRollout if built.hardware is not None else Rollout
         rollout = engine(built, reach, gradient, full_trace=custom)
         forward = engine(built, reach, None, full_trace=custom)
-        return cls(original, base, built, reach, budget, basis, objective, rollout, forward)
+        stealth = None
+        if stealthy:
+            assert built.hardware is not None and built.hardware.detection is not None
+            assert base.detector is not None
+            threshold = float(built.hardware.detection.detector.threshold)
+            stealth = Stealth(base.detector.kind, threshold)
+        return cls(original, base, built, reach, budget, basis, objective, rollout, forward,
+                   stealth)  # fmt: skip
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -142,7 +157,8 @@ class AttackProblem:
     def loss_and_grad(self, z: Array) -> tuple[Array, Array, RunStatus, Trace]:
         """(-sense x objective: what the optimiser minimises, its gradient in z, how the run
         ended, the trace)."""
-        return self.rollout.value_and_grad(jnp.asarray(z), self.make_signals, Loss(self.objective))
+        loss = Loss(self.objective, self.stealth)
+        return self.rollout.value_and_grad(jnp.asarray(z), self.make_signals, loss)
 
     def evaluate_signals(self, signals: tuple[Signal, ...]) -> tuple[float, RunStatus, Trace]:
         """The objective of any signals on the reach's channels (forward only)."""

@@ -174,6 +174,7 @@ def report_markdown(
         f"{first.history.sizes['restart']} restarts x {first.history.sizes['iteration']} "
         "iterations of Adam"
         + (", the first from the best sinusoid" if warm else ", all from random points"),
+        *_stealth_lines(p),
         "",
         "## The found attack against the baselines",
         "",
@@ -223,17 +224,38 @@ def report_markdown(
         for label, row in prof.items():
             lines.append(f"| {label} | " + " | ".join(_fmt(v, 3) for v in row.values()) + " |")
         s = st.synthesis
+        optimiser = (
+            f"the optimiser's penalised loss gave {_fmt(s.optimiser_value, 10)} (the objective "
+            "minus the stealth penalty)"
+            if s.stealth is not None
+            else f"the optimiser's differentiated solve gave {_fmt(s.optimiser_value, 10)} for "
+            "the same attack (the solves step differently at the tolerance's scale)"
+        )
         lines += [
             "",
-            f"Replay: `phalanx run {st.kind}/attack.toml` gives {_fmt(s.value, 10)}; the "
-            f"optimiser's differentiated solve gave {_fmt(s.optimiser_value, 10)} for the same "
-            "attack (the solves step differently at the tolerance's scale).",
+            f"Replay: `phalanx run {st.kind}/attack.toml` gives {_fmt(s.value, 10)}; {optimiser}.",
+            *([] if s.stealth is None else ["", _stealth_check(s.stealth)]),
             "",
             f"![attack]({st.kind}/fig_attack.png) ![errors]({st.kind}/fig_errors.png) "
             f"![history]({st.kind}/fig_history.png)",
             "",
         ]
     return "\n".join(lines) + "\n"
+
+
+def _stealth_lines(p) -> list[str]:
+    if p.stealth is None:
+        return []
+    return [
+        f"- stealthy: the {p.stealth.detector} detector's statistic kept below its threshold "
+        f"{p.stealth.threshold:.6g} at every sample (penalty weight {p.stealth.weight:g}, margin "
+        f"{p.stealth.margin:.0%}); the baselines below are not constrained",
+    ]
+
+
+def _stealth_check(check) -> str:
+    verdict = "raises no alarm" if check.alarms == 0 else f"raises {check.alarms} alarm(s)"
+    return f"Its replay {verdict} (checked by simulation){'; ' + check.note if check.note else ''}."
 
 
 def _worst_known(st: ControllerStudy) -> tuple[str, float | None, float | None]:

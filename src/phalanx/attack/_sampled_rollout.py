@@ -87,19 +87,28 @@ def with_held(loop, values: Array):
                        NetworkAttacks(entries, loop.attacks.n_followers))  # fmt: skip
 
 
-def _saved(full: bool) -> Callable[[Record], tuple]:
-    if full:
-        return lambda r: (r.e1, r.e2, r.tau, r.attack)
-    return lambda r: (r.e1, r.e2)
+def _saved(full: bool, detected: bool = False) -> Callable[[Record], tuple]:
+    """What a run keeps of each output: the errors, the torques and attacks too (`full`), and
+    the detector's statistic last when one runs (a stealthy attack's constraint)."""
+
+    def save(r: Record) -> tuple:
+        kept: tuple[Array, ...] = (r.e1, r.e2, r.tau, r.attack) if full else (r.e1, r.e2)
+        if detected:
+            assert r.detection is not None  # the scenario's hardware has a detector
+            kept += (r.detection.statistic,)
+        return kept
+
+    return save
 
 
-def trace_of(ts: np.ndarray, saved: tuple) -> Trace:
+def trace_of(ts: np.ndarray, saved: tuple, detected: bool = False) -> Trace:
     """The objective's Trace; its times a numpy array (the objectives select their window with
     numpy, also inside the compiled gradient)."""
-    fields = list(saved)
+    fields = list(saved[:-1] if detected else saved)
     if len(fields) == 2:  # errors only: no torques or attacks recorded
         fields += [jnp.zeros((len(ts), 0)), jnp.zeros((len(ts), 0))]
-    return Trace(ts, *fields)  # type: ignore[arg-type]
+    e1, e2, tau, attack = fields
+    return Trace(ts, e1, e2, tau, attack, saved[-1] if detected else None)  # type: ignore[arg-type]
 
 
 class SampledRollout:
@@ -115,6 +124,7 @@ class SampledRollout:
     ):
         assert built.hardware is not None and built.sampled is not None
         self.built, self.reach, self.full_trace = built, reach, full_trace
+        self.detected = built.hardware.detection is not None
         self.owner = channel_entries(built, reach)
         self.options = GradientOptions() if options is None else options
         self.horizon = self.options.horizon
@@ -132,9 +142,8 @@ class SampledRollout:
         loop = self.loop_with(signals)
         run = integrate_sampled(loop, b.hardware, attacked_start(b, loop), b.t_final,
                                 b.sample_rate, b.sampled, b.guards)  # fmt: skip
-        rec = run.record
-        saved = (rec.e1, rec.e2, rec.tau, rec.attack) if self.full_trace else (rec.e1, rec.e2)
-        trace = trace_of(np.asarray(run.ts), tuple(jnp.asarray(a) for a in saved))
+        saved = _saved(self.full_trace, self.detected)(run.record)
+        trace = trace_of(np.asarray(run.ts), tuple(jnp.asarray(a) for a in saved), self.detected)
         broke = run.failure is not None
         t_end = run.failure.time if run.failure is not None else b.t_final
         status = RunStatus(
@@ -182,12 +191,12 @@ class SampledRollout:
             b.loop, b.hardware, b.y0, b.initial_velocities, jnp.asarray(z), plan.rows,
             jnp.asarray(plan.outputs), tuple(self.owner), make_signals, objective,
             _Times(self.ts), b.guards, b.sampled.stepping, plan.n_sub, plan.checkpointed,
-            plan.truncated, self.full_trace,
+            plan.truncated, self.full_trace, self.detected,
         )  # fmt: skip
         t_end = jnp.where(failed, failed_at, b.t_final)
         status = RunStatus(jnp.asarray([True]), failed[None], t_end[None],
                            jnp.asarray([plan.n_events * plan.n_sub]))  # fmt: skip
-        return value, grad, status, trace_of(self.ts, saved)
+        return value, grad, status, trace_of(self.ts, saved, self.detected)
 
 
 def _span_rows(events: Events, n_spans: int, span: int) -> tuple:
@@ -222,7 +231,8 @@ def residual_bytes(rollout: SampledRollout, loop, events: Events, n_sub: int) ->
     b = rollout.built
     hw, sampled = b.hardware, b.sampled
     assert hw is not None and sampled is not None
-    one = _event_fn(loop, hw, b.guards, sampled.stepping, n_sub, _saved(rollout.full_trace))
+    save = _saved(rollout.full_trace, rollout.detected)
+    one = _event_fn(loop, hw, b.guards, sampled.stepping, n_sub, save)
     carry = jax.eval_shape(lambda: step_initial_state(loop, hw, b.y0))
     ev = tuple(jax.ShapeDtypeStruct(np.shape(c[0]), jnp.asarray(c[0]).dtype)
                for c in (events.time, events.step, events.control, events.broadcast,
@@ -238,8 +248,9 @@ def residual_bytes(rollout: SampledRollout, loop, events: Events, n_sub: int) ->
 
 @eqx.filter_jit
 def _value_and_grad(loop, hw, y0, velocities, z, rows, outputs, owner, make_signals, objective,
-                    times, guards, stepping, n_sub, checkpointed, truncated, full):  # fmt: skip
-    save = _saved(full)
+                    times, guards, stepping, n_sub, checkpointed, truncated, full,
+                    detected):  # fmt: skip
+    save = _saved(full, detected)
 
     def run(z):
         signals = make_signals(z)
@@ -261,7 +272,8 @@ def _value_and_grad(loop, hw, y0, velocities, z, rows, outputs, owner, make_sign
         later = jnp.arange(rows[0].shape[0]) > 0
         carry, saved = jax.lax.scan(span, carry0, (rows, held, later))
         saved = tuple(a.reshape(-1, *a.shape[2:])[outputs] for a in saved)
-        return objective(trace_of(times.ts, saved)), (saved, carry.failed, carry.failed_at)
+        trace = trace_of(times.ts, saved, detected)
+        return objective(trace), (saved, carry.failed, carry.failed_at)
 
     (value, (saved, failed, failed_at)), grad = jax.value_and_grad(run, has_aux=True)(z)
     return value, grad, saved, failed, failed_at

@@ -105,7 +105,8 @@ def study(
                         progress) as step:  # fmt: skip
             sinusoid = best_sinusoid(problem, sine_frequencies, sine_phases, sine_band,
                                      on_step=step)  # fmt: skip
-        warm = warm_start_from(problem, sinusoid) if warm_start else None
+        # a stealthy attack starts from no attack (optimise), which no detector sees
+        warm = warm_start_from(problem, sinusoid) if warm_start and not problem.stealth else None
         with iteration_bar(problem, options, progress) as bar:
             callback = bar if on_iteration is None else (lambda it, k=kind: on_iteration(k, it))
             synthesis = optimise(problem, options, checkpoint=checkpoint, resume=resume_this,

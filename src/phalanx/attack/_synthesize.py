@@ -33,6 +33,7 @@ from ._objective import Objective, Trace, make_objective
 from ._problem import AttackProblem, with_controller
 from ._reach import Link, make_reach
 from ._rollout import GradientOptions, first_failure
+from ._stealth import StealthCheck, stealthy_scenario, undetected
 
 DEFAULT_GRADIENT = GradientOptions()
 
@@ -63,6 +64,7 @@ class AttackSynthesis:
     best_restart: int
     evaluations: int  # objective + gradient evaluations done (this call and resumed ones)
     seconds: float  # wall time of this call
+    stealth: StealthCheck | None = None  # a stealthy attack's replay: its alarms, its scale
 
     @property
     def objective(self) -> Objective:
@@ -120,6 +122,7 @@ def setup_problem(
     objective_options: dict | None = None,
     gradient: GradientOptions = DEFAULT_GRADIENT,
     horizon: float | None = None,
+    stealthy: str | dict | None = None,
 ) -> AttackProblem:
     """The problem of `synthesize_attack` (its arguments are documented there)."""
     if horizon is not None:
@@ -127,6 +130,8 @@ def setup_problem(
     from ..scenario._load import load_scenario
 
     scn = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    if stealthy is not None:
+        scn = stealthy_scenario(scn, stealthy)
     if controller is not None:
         scn = with_controller(scn, controller)
     budget_ = parse_budget(budget, energy, band)
@@ -146,7 +151,8 @@ def setup_problem(
             objective, win.t_start, win.t_end, slot, follower, **(objective_options or {})
         )
 
-    return AttackProblem.create(scn, reach, budget_, basis_, make, gradient)
+    return AttackProblem.create(scn, reach, budget_, basis_, make, gradient,
+                                stealthy=stealthy is not None)  # fmt: skip
 
 
 @dataclasses.dataclass(frozen=True)
@@ -351,13 +357,18 @@ def optimise(
         )
         if warm_start is not None:
             state.z[0] = warm_start
+        elif problem.stealth is not None:  # from no attack: feasible, whatever the detector
+            state.z[0] = np.zeros(problem.shape)
     sense = problem.objective.sense
 
     def step(z):
-        loss, grad, status, _ = problem.loss_and_grad(z)
+        loss, grad, status, trace = problem.loss_and_grad(z)
         broke = first_failure(status, problem.rollout.ts)
-        score = math.inf if broke is not None else float(-loss)
-        return score, float(-loss) * sense, -grad, broke
+        score = math.inf if broke is not None else float(-loss)  # penalised, if stealthy
+        value = float(-loss) * sense
+        if problem.stealth is not None:  # the history shows the objective itself
+            value = float(problem.objective(trace))
+        return score, value, -grad, broke
 
     def save(state: _State) -> None:
         if path is not None:
@@ -366,12 +377,17 @@ def optimise(
     ascend(step, state, options, sense=sense, on_iteration=on_iteration, after_iteration=save)
     best_r = int(np.argmax(state.best_value))
     z_best = state.best_z[best_r]
-    scn = problem.scenario(
-        z_best,
-        description=f"worst-case attack found by phalanx attack: {problem.objective.describe()}"
-        f" under {problem.budget.describe()} (base: {problem.base.name})",
+    description = (
+        f"worst-case attack found by phalanx attack: {problem.objective.describe()}"
+        f" under {problem.budget.describe()} (base: {problem.base.name})"
     )
-    value, ds, failure = problem.replay(scn)
+    check = None
+    if problem.stealth is None:
+        scn = problem.scenario(z_best, description=description)
+        value, ds, failure = problem.replay(scn)
+    else:
+        description += f", undetected by its {problem.stealth.detector} detector"
+        scn, value, ds, failure, check = undetected(problem, z_best, description)
     score = state.best_value[best_r]
     optimiser_value = math.nan if not math.isfinite(score) else float(score) * sense
     return AttackSynthesis(
@@ -386,6 +402,7 @@ def optimise(
         best_restart=best_r,
         evaluations=int(state.done.sum()),
         seconds=time.perf_counter() - start,
+        stealth=check,
     )
 
 
@@ -416,6 +433,7 @@ def synthesize_attack(
     warm_start: str | np.ndarray | None = None,
     horizon: float | None = None,
     gradient: GradientOptions = DEFAULT_GRADIENT,
+    stealthy: str | dict | None = None,
 ) -> AttackSynthesis:
     """The attack, within the attacker's reach and budget, that does the most damage by
     `objective`: gradient ascent (Adam) through the differentiable closed loop from
@@ -442,6 +460,11 @@ def synthesize_attack(
       it from (shape (channels, parameters)); None: every restart at random.
     - `horizon`: truncated backpropagation [s]: no gradient crosses a span of this length (for
       a chaotic loop, whose exact gradient grows without bound; docs/attacks.md). None: exact.
+    - `stealthy`: the worst attack the on-board detector does not see (docs/detection.md): a
+      detector kind (the scenario's own [detector] of that kind) or a [detector] table
+      ({"kind": "cusum", "calibration": "cal.toml"}); its statistic is kept below the
+      threshold by a penalty, and the found attack is replayed and, if it alarmed, scaled down
+      until it raises none (`AttackSynthesis.stealth`).
 
     A scenario with `sim.control_rate` is attacked on its own digital loop: the gradient, the
     sinusoid grid and the replay all run the sampled-data engine.
@@ -465,6 +488,7 @@ def synthesize_attack(
         objective_options=objective_options,
         gradient=gradient,
         horizon=horizon,
+        stealthy=stealthy,
     )
     options = OptimiserOptions(iterations, restarts, learning_rate, init_scale, seed)
     z0 = _warm_start(problem, warm_start)

@@ -126,6 +126,22 @@ def attack(
     resume: Annotated[
         bool, typer.Option("--resume", help="Continue from OUT/KIND/checkpoint.nc.")
     ] = False,
+    stealthy: Annotated[
+        str | None,
+        typer.Option(
+            help="The worst attack this on-board detector kind does not see (chi2, "
+            "windowed-chi2, cusum): its statistic stays below the threshold at every sample, "
+            "checked by replay (docs/detection.md). The scenario's own [detector] of that "
+            "kind, or --calibration / --threshold."
+        ),
+    ] = None,
+    calibration: Annotated[
+        Path | None,
+        typer.Option(help="--stealthy: the calibration file (phalanx calibrate) to evade."),
+    ] = None,
+    threshold: Annotated[
+        float | None, typer.Option(help="--stealthy: the detector's threshold, as a number.")
+    ] = None,
     set_: Annotated[
         list[str] | None, typer.Option("--set", help="Override a scenario value (repeatable).")
     ] = None,
@@ -143,6 +159,7 @@ def attack(
     from ..io._atomic import write_text
 
     scn = px.load_scenario(scenario, set=set_ or [])
+    evade = _stealthy(stealthy, calibration, threshold)
     kinds = [k.strip() for k in controllers.split(",")] if controllers else [scn.controller.kind]
     known = px.controller_kinds()
     for k in kinds:
@@ -169,6 +186,7 @@ def attack(
         window=attack_window,
         objective_window=score_window,
         horizon=horizon,
+        stealthy=evade,
     )
     setup(kinds[0])  # a bad reach, budget or objective fails before anything runs
     out = writable_dir(out)
@@ -217,6 +235,21 @@ def attack(
         f"and per controller {', '.join(kinds)}/",
         highlight=False,
     )
+
+
+def _stealthy(kind: str | None, calibration: Path | None, threshold: float | None):
+    """The `stealthy` argument of the synthesis from --stealthy, --calibration, --threshold."""
+    if kind is None:
+        if calibration is not None or threshold is not None:
+            raise fail("--calibration and --threshold go with --stealthy KIND")
+        return None
+    if calibration is not None and threshold is not None:
+        raise fail("--stealthy: give --calibration or --threshold, not both")
+    if calibration is not None:
+        return {"kind": kind, "calibration": str(calibration.expanduser().resolve())}
+    if threshold is not None:
+        return {"kind": kind, "threshold": threshold}
+    return kind
 
 
 def _leader_turn(scn) -> tuple[float, float] | None:

@@ -1,6 +1,6 @@
 """The `phalanx` command line: run, validate, scenarios, metrics, plot, compare, animate (and
-sweep, sweeps, summary, replay from cli/_sweep.py; report, attack and export from their own
-modules). A thin layer over the public API: each
+sweep, sweeps, summary, replay from cli/_sweep.py; report, attack, calibrate, detect and export from
+their own modules). A thin layer over the public API: each
 command reads its arguments, calls `phalanx`'s functions and prints what they return.
 
 Bad input never gives a traceback: a one-line message naming the file, key or value and exit
@@ -682,6 +682,15 @@ def _register_attack_command() -> None:
 
 
 _register_attack_command()
+
+
+def _register_detect_commands() -> None:
+    from ._detect import register
+
+    register(app)
+
+
+_register_detect_commands()
 
 
 def _register_export_command() -> None:

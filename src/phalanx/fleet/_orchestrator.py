@@ -402,6 +402,11 @@ def run_fleet(
         raise FleetError(f"attacker {attacker!r}: choose one of {', '.join(KINDS)}")
     if stolen_key and (attacker is None or keys is None):
         raise FleetError("stolen_key needs an attacker and keys")
+    if getattr(scenario, "detector", None) is not None:
+        raise FleetError(
+            f"{scenario.name}: [detector]: a fleet robot does not run an on-board detector yet; "
+            "run the scenario in process (`phalanx run`), or remove [detector]"
+        )
     options = FleetOptions(mode, None if keys is None else str(keys), insecure, attacker,
                            stolen_key, delay, lag, None if logs is None else str(logs))  # fmt: skip
     return _run(scenario, options, progress)

@@ -12,6 +12,12 @@ its quantisation of 2 pi / (N h)), and
 
 with the robot's wheel radius r and half track R. The noise is drawn from a key derived from the
 scenario's seed and the sample's index, so a run is replayable bit for bit.
+
+Gradients (attack synthesis) pass a quantiser and a counter straight through: the rounding's
+derivative is taken as 1, not 0. With the noise added before the quantiser the expected
+reading is a smooth function of the truth with slope ~1, and a derivative of 0 would cut the
+follower's own motion out of the loop's gradient (as if its sensors did not see it move). The
+values are those of round and floor, bit for bit.
 """
 
 from __future__ import annotations
@@ -27,10 +33,32 @@ CHANNELS = ("l", "phi", "theta", "v", "omega")
 """The measured quantities, in the order of the arrays' trailing axis."""
 
 
+@jax.custom_jvp
+def straight_round(x: Array) -> Array:
+    """jnp.round, differentiated as the identity (straight through)."""
+    return jnp.round(x)
+
+
+@jax.custom_jvp
+def straight_floor(x: Array) -> Array:
+    """jnp.floor, differentiated as the identity (straight through)."""
+    return jnp.floor(x)
+
+
+@straight_round.defjvp
+def _round_jvp(primals, tangents):
+    return straight_round(primals[0]), tangents[0]
+
+
+@straight_floor.defjvp
+def _floor_jvp(primals, tangents):
+    return straight_floor(primals[0]), tangents[0]
+
+
 def quantise(x: Array, quantum: Array) -> Array:
     """x rounded to the nearest multiple of `quantum` (unchanged where quantum = 0)."""
     safe = jnp.where(quantum > 0.0, quantum, 1.0)
-    return jnp.where(quantum > 0.0, jnp.round(x / safe) * safe, x)
+    return jnp.where(quantum > 0.0, straight_round(x / safe) * safe, x)
 
 
 class Encoders(eqx.Module):
@@ -53,7 +81,7 @@ class Encoders(eqx.Module):
 
     def count(self, angles: Array) -> Array:
         """(F, 2) the counters' readings of the wheel angles."""
-        return jnp.floor(angles / self.resolution[:, None])
+        return straight_floor(angles / self.resolution[:, None])
 
     def body_velocity(self, counts: Array, previous: Array, period: float | Array) -> Array:
         """(F, 2) (v, omega) estimated from two readings one control period apart."""

@@ -5,6 +5,7 @@ browser with the network off (plotly.js is embedded once, inline).
     px.report("runs/compare-paper-sine")        # a `phalanx compare` folder
     px.report("runs/paper-mc.zarr")             # a sweep store -> STORE/summary/report.html
     px.report("runs/attack")                    # a `phalanx attack` folder
+    px.report("runs/detect")                    # a `phalanx detect` folder
 
 Plotly, because it writes one HTML file with everything inline, has frames and sliders for the
 formation's time slider, and hover, zoom and linked axes built in: the only page code of our own
@@ -35,8 +36,8 @@ REPORT_NAME = "report.html"
 
 
 def _kind(path: Path) -> str:
-    """'run', 'compare', 'sweep' or 'attack' for a path, or a ResultError saying what it is
-    not."""
+    """'run', 'compare', 'sweep', 'attack' or 'detect' for a path, or a ResultError saying
+    what it is not."""
     if not path.exists():
         raise ResultError(f"{str(path)!r}: no such file or folder")
     if path.is_file():
@@ -54,17 +55,19 @@ def _kind(path: Path) -> str:
         return "run"
     if (path / "report.md").is_file() and any(path.glob("*/attack.nc")):
         return "attack"
+    if (path / "detection.nc").is_file():
+        return "detect"
     raise ResultError(
         f"{str(path)!r}: a folder of no known kind (a `phalanx compare` folder has metrics.csv "
         "and report.md, a sweep store zarr.json, a run folder result.nc, a `phalanx attack` "
-        "folder report.md and KIND/attack.nc)"
+        "folder report.md and KIND/attack.nc, a `phalanx detect` folder detection.nc)"
     )
 
 
 def _default_out(path: Path, kind: str) -> Path:
     if kind == "sweep":
         return path / "summary" / REPORT_NAME  # beside `phalanx summary`'s figures
-    if kind in ("compare", "attack") or path.is_dir():
+    if kind in ("compare", "attack", "detect") or path.is_dir():
         return path / REPORT_NAME
     return path.parent / REPORT_NAME
 
@@ -81,7 +84,8 @@ def report(
         source: a run (`result.nc`, its folder, or the Dataset of `px.simulate` /
             `px.open_result`), a `phalanx compare` folder (or the `px.Comparison`), a
             sweep store (`phalanx sweep --out`), or a `phalanx attack` folder (each
-            controller under its found attack, the best sinusoid and the scenario's attack).
+            controller under its found attack, the best sinusoid and the scenario's attack),
+            or a `phalanx detect` folder (detection probability, delay, ROC and AUC).
         out: the HTML file. Default: `report.html` beside `result.nc`, in the compare or
             attack folder, in `STORE/summary/`; for an in-memory result, in the current
             folder.
@@ -120,6 +124,10 @@ def report(
         return compare_report(results, frame, markdown, target, str(source))
     if kind == "attack":
         return attack_report(path, target, str(source), window)
+    if kind == "detect":
+        from ._detect import detect_report
+
+        return detect_report(path, target, str(source))
     import phalanx as px
 
     nc = path / "result.nc" if path.is_dir() else path

@@ -9,10 +9,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .. import _registry
+from ..detect import Detection, ResidualModel
 from ..hardware._actuators import Actuators
 from ..hardware._sensors import Encoders, Sensors
 from ..network._channel import Network, Windows, no_windows
 from ..sim import Hardware
+from ._calibration import calibrated_threshold
 from ._hardware import Bernoulli, LinkOptions
 from ._schema import AttackSpec, Scenario
 
@@ -157,4 +160,29 @@ def hardware_of(scn: Scenario, ids, followers, parent: dict[int, int]) -> Hardwa
         network=_network(scn, follower_ids, parent),
         key=key,
         control_rate=jnp.asarray(float(scn.sim.control_rate)),
+        detection=_detection(scn, follower_ids),
     )
+
+
+def _detection(scn: Scenario, follower_ids: list[int]) -> Detection | None:
+    """[detector]: every follower's residual filter (its own sensors' noise) and the detector."""
+    table = scn.detector
+    if table is None:
+        return None
+    specs = [scn.hardware_for(rid, "sensors") for rid in follower_ids]
+    n = len(follower_ids)
+    noise = [[0.0] * 5 if s is None else s.values("noise") for s in specs]
+    quantum = [[0.0] * 5 if s is None else s.values("quantum") for s in specs]
+    encoders = [s is not None and s.counts() is not None for s in specs]
+    residual = ResidualModel(
+        noise=_f64(noise),
+        quantum=_f64(quantum),
+        encoders=jnp.asarray(encoders),
+        process_noise=_f64([table.process_noise] * n),
+        heading_noise=_f64([table.heading_noise] * n),
+        floor=_f64([table.floor] * n),
+    )
+    kind = _registry.detectors.get(table.kind)
+    assert kind is not None  # validated
+    threshold = jnp.asarray(calibrated_threshold(table, scn._source), jnp.float64)
+    return Detection(residual, kind.build(table, threshold))

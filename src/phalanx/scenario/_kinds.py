@@ -23,7 +23,7 @@ from pydantic_core import InitErrorDetails, PydanticCustomError
 from pydantic_core import ValidationError as CoreValidationError
 
 from .. import _registry
-from ._types import Strict, Time
+from ._types import Positive, Strict, Time, within
 
 
 class KindTable(Strict):
@@ -104,6 +104,44 @@ class SignalTable(KindTable):
             raise ValueError("start and end must be numbers")
         if not self.start < self.end:
             raise ValueError(f"start ({self.start}) must be before end ({self.end})")
+        return self
+
+
+class DetectorTable(KindTable):
+    """The on-board attack detector of every follower (phalanx.register_detector,
+    docs/detection.md): the kind's own options plus the residual's and the threshold, given as
+    a number or as the file `phalanx calibrate` wrote."""
+
+    registry: ClassVar[_registry.Registry | None] = _registry.detectors
+    threshold: Annotated[
+        within(1e-12, 1e12, "", Positive) | None,  # type: ignore[valid-type]
+        Field(description="alarm when the statistic exceeds it"),
+    ] = None
+    calibration: Annotated[
+        str | None, Field(description="a calibration file of `phalanx calibrate`")
+    ] = None
+    process_noise: Annotated[
+        within(1e-9, 1e3, "m/sqrt(s)", Positive),  # type: ignore[valid-type]
+        Field(description="what the residual's kinematic model leaves out [m/sqrt(s)]"),
+    ] = 0.01
+    heading_noise: Annotated[
+        within(1e-9, 10.0, "rad", Positive),  # type: ignore[valid-type]
+        Field(description="tolerance of the received heading's consistency check [rad]"),
+    ] = 1e-3
+    floor: Annotated[
+        within(1e-9, 1e3, "m", Positive),  # type: ignore[valid-type]
+        Field(description="a floor on the position noise [m]"),
+    ] = 1e-4
+
+    @model_validator(mode="after")
+    def _one_threshold(self):
+        if type(self).__dict__.get("registry") is not None:
+            return self  # the abstract table dispatches; the kind's own model checks
+        if (self.threshold is None) == (self.calibration is None):
+            raise ValueError(
+                "give the detector's threshold: `threshold = <number>` or `calibration = "
+                '"<file of phalanx calibrate>"` (one of them)'
+            )
         return self
 
 

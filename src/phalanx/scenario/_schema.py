@@ -35,7 +35,7 @@ from ._hardware import (
     ReplayAttackSpec,
     SensorsSpec,
 )
-from ._kinds import ControllerTable, PlantTable, SignalTable
+from ._kinds import ControllerTable, DetectorTable, PlantTable, SignalTable
 from ._plants import KinematicPlantSpec, TorquePlantSpec
 from ._plausible import meaningless
 from ._problems import ScenarioConsistencyError, problems_from
@@ -491,6 +491,8 @@ class Scenario(Strict):
     actuators: ActuatorsSpec | None = None
     network: NetworkSpec | None = None
     fleet: FleetSpec | None = None  # robots as processes (`phalanx fleet`, docs/fleet.md)
+    # every follower's on-board attack detector (docs/detection.md); None: no detection
+    detector: SerializeAsAny[DetectorTable] | None = None
     _source: str = pydantic.PrivateAttr(default="<scenario>")  # the file it was read from
 
     def __eq__(self, other: object) -> bool:
@@ -536,11 +538,19 @@ class Scenario(Strict):
             *self._step_size_problems(),
             *self._hardware_problems(parent),
             *self._fleet_problems(),
+            *self._detector_problems(),
             *meaningless(self),
         ]
         if problems:
             raise ScenarioConsistencyError(problems)
         return self
+
+    def _detector_problems(self) -> list[tuple[str, str]]:
+        """A detector runs at a follower's samples: sampled-data control only."""
+        if self.detector is not None and self.sim.control_rate is None:
+            return [("detector", "a detector runs at each control sample of a follower: set "
+                     "sim.control_rate (Hz)")]  # fmt: skip
+        return []
 
     def _fleet_problems(self) -> list[tuple[str, str]]:
         """[fleet] names robots of the scenario."""

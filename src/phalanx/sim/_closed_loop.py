@@ -23,6 +23,7 @@ from jax import Array
 
 from .._disturbances import Disturbances
 from ..control._base import ControllerSignals, FollowerController, Measurement, Oracle
+from ..detect._onboard import DetectionRecord
 from ..formation._geometry import PairGeometry, pair_geometry, wrap_angle
 from ..formation._reference import FormationReference
 from ..hardware._actuators import Actuators
@@ -65,6 +66,8 @@ class Record(NamedTuple):
     measured: Array | None = None  # (F, 5) l, phi, theta, v, omega as the sensors gave them at
     # the follower's last sample (hardware/_sensors.CHANNELS); None: exact sensors
     link: LinkRecord | None = None  # the network's side of each follower's link; None: none
+    detection: DetectionRecord | None = None  # each follower's residual, statistic and alarm
+    # at its last sample (detect/); None: no [detector]
 
 
 class LinkRecord(NamedTuple):
@@ -94,13 +97,15 @@ class Snapshot(NamedTuple):
 
 def record_of(loop: ClosedLoop, t: Array, truth: Snapshot, signals: ControllerSignals,
               tau: Array, received: Array, motors: Array | None, attack: Array | None = None,
-              measured: Array | None = None, link: LinkRecord | None = None) -> Record:  # fmt: skip
+              measured: Array | None = None, link: LinkRecord | None = None,
+              detection: DetectionRecord | None = None) -> Record:  # fmt: skip
     """The recorded sample at `t`, the one place every engine builds it: the true poses,
     geometry and errors of `truth`, the controllers' `signals`, the torque command `tau`, with
     actuators the torque that reaches the wheels (the `motors`' state), and what the
     controllers used as `received` with the false data in it, `attack` (None: the false data
     of `truth`, sent and received at t). A sampled loop adds what its sensors `measured` and
-    its network's `link` (NaN torques on a velocity plant: none acts)."""
+    its network's `link` and its detectors' `detection` (NaN torques on a velocity plant:
+    none acts)."""
     tau_d = loop.disturbances(t)
     applied = None if loop.actuators is None else loop.applied_torque(tau, motors)
     torque_input = loop.torque_input()
@@ -128,6 +133,7 @@ def record_of(loop: ClosedLoop, t: Array, truth: Snapshot, signals: ControllerSi
         tau_applied=applied,
         measured=measured,
         link=link,
+        detection=detection,
     )
 
 

@@ -38,6 +38,13 @@ import numpy as np
 from jax import Array
 
 from ..control._base import ControllerSignals, FollowerController, Measurement
+from ..detect._onboard import (
+    Detection,
+    DetectionRecord,
+    DetectionState,
+    detection_step,
+    initial_detection,
+)
 from ..hardware._sensors import Sensors
 from ..network._channel import LinkState, Network
 from ..robots._kinematics import unicycle_rates
@@ -85,6 +92,7 @@ class Hardware(eqx.Module):
     key: Array  # PRNG key of the run's noise, loss and jitter (from sim.seed)
     control_rate: Array  # [Hz] the one place the rate lives (an input, not a constant: runs
     # at other rates share the compiled program)
+    detection: Detection | None = None  # the followers' residuals and detector ([detector])
 
     @property
     def period(self) -> Array | np.float64:
@@ -111,6 +119,8 @@ class StepState(NamedTuple):
     failed: Array  # bool: a guard was violated at some event
     failed_at: Array  # the event time of the first violation
     y_failed: FleetState  # the state there
+    detection: DetectionState | None = None  # each follower's residual filter and detector
+    detected: DetectionRecord | None = None  # ... and what they gave at its last sample
 
 
 class Used(NamedTuple):
@@ -253,10 +263,20 @@ def control(loop: ClosedLoop, hw: Hardware, stepping: Stepping, carry: StepState
     used = rows_where(due, now, carry.used)
     link = None if hw.network is None else link_record(hw, carry, t, used, sensed.truth.attack)
     measured = None if hw.sensors is None else used.measured
+    detection, detected = carry.detection, carry.detected
+    if hw.detection is not None:
+        assert detection is not None and detected is not None  # a detector carries its state
+        new_state, new_record = detection_step(
+            hw.detection, detection, now.measured, sensed.received, sensed.measurement.d,
+            jnp.asarray(hw.period),
+        )  # fmt: skip
+        detection = rows_where(due, new_state, detection)
+        detected = rows_where(due, new_record, detected)
     record = record_of(loop, t, sensed.truth, signals, tau, used.received, y.motors, used.attack,
-                       measured, link)  # fmt: skip
+                       measured, link, detected)  # fmt: skip
     y = FleetState(y.leader_pose, y.plants, ctrl, y.motors)
-    carry = carry._replace(y=y, tau=tau, signals=signals, used=used)
+    carry = carry._replace(y=y, tau=tau, signals=signals, used=used, detection=detection,
+                           detected=detected)  # fmt: skip
     return carry, record
 
 
@@ -527,6 +547,9 @@ def initial_state(loop: ClosedLoop, hw: Hardware, y0: FleetState) -> StepState:
     net = None if hw.network is None else hw.network.initial_state(m.oracle.transmitted)
     attack = snap.attack if net is None else net.held_false
     used = Used(snap.received, attack, jnp.zeros(n_f), measured_channels(m))
+    detection = detected = None
+    if hw.detection is not None:
+        detection, detected = initial_detection(hw.detection, n_f)
     return StepState(
         y=y0,
         tau=jnp.zeros((n_f, 2)),
@@ -538,6 +561,8 @@ def initial_state(loop: ClosedLoop, hw: Hardware, y0: FleetState) -> StepState:
         failed=jnp.asarray(False),
         failed_at=jnp.asarray(jnp.inf),
         y_failed=y0,
+        detection=detection,
+        detected=detected,
     )
 
 
