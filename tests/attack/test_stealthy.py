@@ -115,3 +115,25 @@ def test_bad_stealthy_options_give_one_line_and_exit_2(tmp_path, args, fragments
     result = invoke(CliRunner(), "attack", "paper-sine", "--set", "sim.control_rate=100",
                     "--set", f"sim.t_final={T}", *args, "--out", str(tmp_path / "o"))  # fmt: skip
     assert_bad_input(result, *fragments)
+
+
+def test_the_sinusoid_warm_start_runs_in_float64_from_a_float32_process():
+    # the API's warm_start="sinusoid" simulates the grid before the synthesis: scoped float64
+    import subprocess
+    import sys
+
+    code = (
+        "import jax, phalanx as px\n"
+        "assert not jax.config.jax_enable_x64\n"
+        "scn = px.load_scenario('paper-sine', ['sim.t_final=0.3', 'sim.control_rate=50',"
+        " 'controller.rbf.levels=[-1.0, 1.0]'])\n"
+        "from phalanx.attack._synthesize import _warm_start, setup_problem\n"
+        "z = _warm_start(setup_problem(scn, budget='v=0.3'), 'sinusoid')\n"
+        "assert z.shape[0] == 3 and z.dtype.name == 'float64'\n"
+    )
+    import os
+
+    env = {k: v for k, v in os.environ.items() if k != "JAX_ENABLE_X64"}  # the CLI tests set it
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=600, env=env)  # fmt: skip
+    assert done.returncode == 0, done.stderr[-2000:]

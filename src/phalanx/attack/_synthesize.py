@@ -500,6 +500,7 @@ def synthesize_attack(
                         on_iteration=on_iteration, warm_start=z0)  # fmt: skip
 
 
+@float64  # the sinusoid grid simulates: in float64, as the synthesis itself
 def _warm_start(problem: AttackProblem, warm_start: str | np.ndarray | None) -> np.ndarray | None:
     """The first restart's z of `synthesize_attack(warm_start=...)`."""
     if warm_start is None:

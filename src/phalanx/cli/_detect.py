@@ -214,7 +214,7 @@ def detect(
             row["attack"],
             f"{row['probability']:.2f}",
             "-" if math.isnan(row["delay_median"]) else f"{row['delay_median']:.3g}",
-            f"{row['false_alarms_before']:.3g}",
+            "-" if math.isnan(row["false_alarms_before"]) else f"{row['false_alarms_before']:.3g}",
             f"{row['auc']:.3f}",
         )
     console.print(t)
