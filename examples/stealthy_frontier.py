@@ -65,7 +65,7 @@ def main() -> None:
     rows = []
     for controller in args.controllers.split(","):
         scn = scenario(args.t_final, controller)
-        per_run = 4 * args.t_final / 3600.0  # follower-hours of one run (4 followers)
+        per_run = len(scn.formation.edges) * args.t_final / 3600.0  # follower-hours of a run
         runs = math.ceil(1.05 * MIN_EXPECTED_ALARMS / min(rates) / per_run)
         t0 = time.perf_counter()
         streams = run_streams(recording(attack_free(scn)), list(range(1, runs + 1)))

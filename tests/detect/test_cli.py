@@ -50,6 +50,12 @@ def _scenario_with(tmp_path, detector: str, name: str = "mine.toml"):
         (["detect", "paper-sine", *ONBOARD, "--attacks", "bias,foo"], ["'foo'", "sine-2.3"]),
         (["detect", "paper-sine", *ONBOARD, "--onset", "500"], ["--onset", "t_final"]),
         (["detect", "paper-sine", *ONBOARD, "--window", "0"], ["--window", "positive"]),
+        (["detect", "paper-sine", *ONBOARD, "--runs", "0"], ["--runs 0", "at least one"]),
+        (["detect", "paper-sine", *ONBOARD, "--attack-runs", "-1"], ["--attack-runs -1"]),
+        (["detect", "paper-sine", *ONBOARD, "--attacks", "sine-abc"], ["'sine-abc'", "Hz"]),
+        (["detect", "paper-sine", *ONBOARD, "--detectors", "chi2,chi2"], ["chi2 named twice"]),
+        (["detect", "paper-sine", *ONBOARD, "--option", "cusum.floor=0.1"], ["[detector]"]),
+        (["detect", "paper-sine", *ONBOARD, "--runs", "1"], ["cannot be measured", "--runs"]),
     ],
     ids=[
         "kind",
@@ -66,6 +72,12 @@ def _scenario_with(tmp_path, detector: str, name: str = "mine.toml"):
         "attack-kind",
         "onset",
         "window",
+        "detect-runs",
+        "attack-runs",
+        "sine-frequency",
+        "duplicate",
+        "residual-option",
+        "unmeasurable",
     ],
 )
 def test_bad_detection_arguments_give_one_line_and_exit_2(runner, tmp_path, args, fragments):

@@ -17,8 +17,9 @@ from phalanx.detection._evaluate import ROC_POINTS, auc
 def _study(folder):
     rng = np.random.default_rng(0)
     dets, attacks = ["chi2", "cusum"], ["bias", "sine-1"]
-    fa = np.sort(rng.uniform(0, 1, (2, 2, ROC_POINTS)), -1)
-    pd_ = np.sqrt(fa)
+    fa = rng.uniform(0, 1, (2, 2, ROC_POINTS))  # in the order of thresholds, not of the curve
+    fa[..., :4] = 0.0  # ties in x: drawn in increasing y
+    pd_ = np.sqrt(fa) * np.linspace(0.5, 1.0, ROC_POINTS)
     aucs = np.array([[auc(fa[i, j], pd_[i, j]) for j in range(2)] for i in range(2)])
     ds = xr.Dataset(
         {
@@ -55,7 +56,9 @@ def test_the_report_of_a_detect_folder_shows_its_numbers(tmp_path):
     roc = figures["roc"]
     curves = [t for t in roc["data"] if t.get("name") in ("chi2", "cusum")]
     assert len(curves) == 4 and all(len(t["x"]) == ROC_POINTS for t in curves)
-    assert all(np.all(np.diff(t["x"]) >= 0) for t in curves)  # along the curve
+    for t in curves:  # along the curve: x increasing, ties in increasing y
+        x, y = np.asarray(t["x"]), np.asarray(t["y"])
+        assert np.all(np.diff(x) >= 0) and np.all(np.diff(y[x == 0.0]) >= 0)
 
 
 def test_a_folder_with_a_broken_detection_file_is_one_error(tmp_path):

@@ -93,7 +93,7 @@ def test_cusum_calibration_reaches_its_target_from_below(streams):
     # the threshold is the smallest that meets the target: a little lower gives more alarms
     det = build_detector("cusum", {"drift": 3.0})
     more = count_alarms(det, calibration.nis, cal.threshold * 0.98)
-    assert more / calibration.hours > 200.0 or more > cal.alarms
+    assert more > np.floor(200.0 * calibration.hours)
 
 
 def test_the_loops_detector_equals_its_replay_over_the_recorded_stream():
@@ -126,3 +126,34 @@ def test_a_run_a_guard_stops_keeps_its_samples_and_is_marked_failed():
     kept = np.isfinite(s.nis[0, 0])
     assert 0 < kept.sum() < len(s.time) and kept[: kept.sum()].all()  # samples, then NaN
     assert s.hours == pytest.approx(4 * kept.sum() / 100.0 / 3600.0)
+
+
+def test_evaluate_counts_detections_delays_and_false_alarms_as_it_says():
+    from phalanx.detection._evaluate import evaluate
+
+    scn = onboard(t_final=8.0)
+    study = evaluate(scn, ["cusum"], false_alarms="600/h", attacks=["bias", "sine-5"],
+                     amplitude=0.5, onset=3.0, window=3.0, runs=4, attack_runs=3)  # fmt: skip
+    ds = study.dataset
+    cal = study.calibrations["cusum"]
+    assert cal.runs == 4 and float(ds.threshold.sel(detector="cusum")) == cal.threshold
+    # a 0.5 m/s bias is seen in every run, within the window, after the onset
+    bias = ds.sel(detector="cusum", attack="bias")
+    assert float(bias.probability) == 1.0 and 0.0 <= float(bias.delay_median) <= 3.0
+    assert float(bias.auc) > 0.9
+    # by hand from the same streams: the first alarm at or after the onset
+    from phalanx.detection import recording, run_streams
+    from phalanx.detection._evaluate import attack_tables
+
+    attacked = recording(scn.replace({"attacks": attack_tables("bias", 0, 3.0, 0.5)}))
+    s = run_streams(attacked, list(range(1_000_000, 1_000_003)))
+    det = build_detector("cusum", {}, threshold=cal.threshold)
+    with jax.enable_x64(True):
+        _, alarm = replay(det, jnp.asarray(np.nan_to_num(s.nis)))
+    fleet = np.asarray(alarm).any(axis=1)
+    k0 = int(np.searchsorted(s.time, 3.0 - 1e-9))
+    first = [s.time[k0 + int(np.argmax(a[k0:]))] - 3.0 for a in fleet]
+    assert float(bias.delay_median) == pytest.approx(float(np.median(first)))
+    # the ROC runs through (0, 0) and (1, 1) at the grid's ends
+    fa, pd_ = bias.roc_false_alarm.values, bias.roc_detection.values
+    assert fa.min() == 0.0 and pd_.max() == 1.0 and np.all((0 <= fa) & (fa <= 1))

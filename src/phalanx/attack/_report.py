@@ -225,8 +225,8 @@ def report_markdown(
             lines.append(f"| {label} | " + " | ".join(_fmt(v, 3) for v in row.values()) + " |")
         s = st.synthesis
         optimiser = (
-            f"the optimiser's penalised loss gave {_fmt(s.optimiser_value, 10)} (the objective "
-            "minus the stealth penalty)"
+            f"the optimiser scored it {_fmt(s.optimiser_value, 10)} (the objective with the "
+            "stealth penalty)"
             if s.stealth is not None
             else f"the optimiser's differentiated solve gave {_fmt(s.optimiser_value, 10)} for "
             "the same attack (the solves step differently at the tolerance's scale)"

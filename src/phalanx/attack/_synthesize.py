@@ -368,6 +368,10 @@ def optimise(
         value = float(-loss) * sense
         if problem.stealth is not None:  # the history shows the objective itself
             value = float(problem.objective(trace))
+            if broke is not None:  # breaking the formation wins only if nothing was seen
+                statistic = jnp.nan_to_num(trace.statistic)
+                seen = bool(jnp.any(statistic > problem.stealth.threshold))
+                score = -float(problem.stealth.penalty(statistic)) if seen else math.inf
         return score, value, -grad, broke
 
     def save(state: _State) -> None:

@@ -1,6 +1,7 @@
 """Attack detection on board a follower (docs/detection.md): a residual from what it senses
 against what it receives, and detectors of that residual (chi-squared, windowed chi-squared,
-CUSUM, or a registered kind)."""
+CUSUM, or a registered kind). What runs inside the engine's control step; the studies that
+run the engine many times (calibration, evaluation) are phalanx.detection, floors above."""
 
 from ._detectors import ChiSquared, Cusum, Detector, WindowedChiSquared, replay
 from ._onboard import (

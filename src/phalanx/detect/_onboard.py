@@ -12,7 +12,7 @@ import jax.numpy as jnp
 from jax import Array
 
 from ._detectors import Detector
-from ._residual import ResidualModel, ResidualState, initial_residual_state, residual_step
+from ._residual import DIM, ResidualModel, ResidualState, initial_residual_state, residual_step
 
 
 class Detection(eqx.Module):
@@ -44,17 +44,17 @@ def initial_detection(
     stack = lambda tree: jax.tree.map(lambda a: jnp.stack([a] * n_followers), tree)  # noqa: E731
     state = DetectionState(stack(initial_residual_state()), stack(detection.detector.init()))
     zeros = jnp.zeros(n_followers)
-    return state, DetectionRecord(jnp.zeros((n_followers, 3)), zeros, zeros, zeros)
+    return state, DetectionRecord(jnp.zeros((n_followers, DIM)), zeros, zeros, zeros)
 
 
 def detection_step(detection: Detection, state: DetectionState, measured: Array,
-                   received: Array, d: Array, h: Array) -> tuple[DetectionState,
-                                                                 DetectionRecord]:  # fmt: skip
-    """Every follower's residual and detector at a sample: measured (F, 5) as the sensors gave
-    it, received (F, 3) as the network delivered it, d (F,) the sensor offsets, h the control
-    period."""
-    residual_state, out = jax.vmap(residual_step, in_axes=(0, 0, 0, 0, 0, None))(
-        detection.residual, state.residual, measured, received, d, h
+                   received: Array, stamp: Array, t: Array, d: Array, h: Array,
+                   ) -> tuple[DetectionState, DetectionRecord]:  # fmt: skip
+    """Every follower's residual and detector at a sample at time t: measured (F, 5) as the
+    sensors gave it, received (F, 3) as the network delivered it, stamp (F,) when that data
+    was the leader's, d (F,) the sensor offsets, h the control period."""
+    residual_state, out = jax.vmap(residual_step, in_axes=(0, 0, 0, 0, 0, None, 0, None))(
+        detection.residual, state.residual, measured, received, stamp, t, d, h
     )
     detector_state, statistic, alarm = jax.vmap(detection.detector.step)(state.detector, out.nis)
     record = DetectionRecord(out.residual, out.nis, statistic, alarm.astype(statistic.dtype))

@@ -8,23 +8,28 @@ sample by the range-bearing sensor and the heading sensor (eq. 1):
 
 and it moves by the leader's displacement minus the sensor's (eq. 2, differentiated as eq. 4):
 
-    q_k = q_{k-1} + u_k + w_k,
-    u_k = h/2 (v_i,k-1 c(theta_i,k-1) + v_i,k c(theta_i,k))          received, trapezoid
+    z_k = z_{k-1} + u_k + w_k,
+    u_k = h/2 (V_k-1 + V_k)                                                 received, trapezoid
           - v_j h c(theta_a + omega_j h / 2) - d_j (c(theta_j,k) - c(theta_a))     own motion
+    V_k = v_i c(theta_i + omega_i (t_k - s_k))      the last message, stamped s_k, brought to t_k
 
 with c(a) = (cos a, sin a), theta_a = theta_j,k - omega_j h, and (v_j, omega_j) the follower's
-own velocity over the period (its encoders' mean, or the mean of its two measurements).
-A Kalman filter on q with the received data as its input gives the innovation
+own velocity over the period (its encoders' mean, or the mean of its two measurements). A
+message that arrives late, or a period without one (loss, a lower message rate), is brought
+forward by its own turn rate from its stamp. A Kalman filter on z with the received data as
+its input gives the innovation
 
-    nu_k = z_k - (q_hat_{k-1} + u_k),   S_k = P_k|k-1 + R_k
+    nu_k = z_k - (z_hat_{k-1} + u_k),   S_k = P_k|k-1 + R_k
 
 zero-mean and white with covariance S_k when the data is genuine (R_k: the sensor noise and
 quantisation mapped through z = l c(b)). False data in v_i or theta_i enters u_k and biases
-nu_k. The received heading and turn rate are checked against each other as well:
+nu_k. The received heading and turn rate are checked against each other as well, at each new
+message (stamps s' < s of the previous and this one):
 
-    r_theta,k = wrap(theta_i,k - theta_i,k-1) - h/2 (omega_i,k-1 + omega_i,k)
+    r_theta,k = wrap(theta_i - theta_i') - (s - s')/2 (omega_i' + omega_i)
 
-(zero up to the trapezoid's error for a genuine leader, variance `heading_noise`^2). The
+(zero up to the trapezoid's error for a genuine leader, variance `heading_noise`^2; 0 at a
+sample without a new message). The
 residual is r_k = (nu_k, r_theta,k) and its normalised square, the statistic every detector
 reads, is g_k = nu_k' S_k^-1 nu_k + (r_theta,k / heading_noise)^2. Under the model's
 assumptions its first term is chi-squared with 2 degrees of freedom; the second is ~0 for an
@@ -65,10 +70,12 @@ class ResidualModel(eqx.Module):
 class ResidualState(NamedTuple):
     """What the filter carries from one of the follower's samples to its next."""
 
-    q: Array  # (2,) estimate of the leader's position from the sensor, world axes [m]
+    z_hat: Array  # (2,) estimate of the leader's position from the sensor, world axes [m]
     P: Array  # (2, 2) its covariance
     measured: Array  # (5,) the previous sample's measurement
     received: Array  # (3,) the previous sample's received (theta, v, omega)
+    stamp: Array  # () [s] when the data in `received` was the leader's
+    velocity: Array  # (2,) the leader's velocity V_k-1 the previous sample used [m/s]
     started: Array  # () bool: a sample has been seen
 
 
@@ -78,7 +85,8 @@ class ResidualOutput(NamedTuple):
 
 
 def initial_residual_state() -> ResidualState:
-    return ResidualState(jnp.zeros(2), jnp.eye(2), jnp.zeros(5), jnp.zeros(3), jnp.array(False))
+    return ResidualState(jnp.zeros(2), jnp.eye(2), jnp.zeros(5), jnp.zeros(3), jnp.zeros(()),
+                         jnp.zeros(2), jnp.array(False))  # fmt: skip
 
 
 def measurement_position(measured: Array) -> Array:
@@ -108,35 +116,49 @@ def own_displacement(model: ResidualModel, measured: Array, previous: Array, d: 
     return v * h * _c(theta_a + 0.5 * w * h) + d * (_c(theta) - _c(theta_a))
 
 
-def leader_displacement(received: Array, previous: Array, h: Array) -> Array:
-    """The leader's displacement over the period from two received messages (trapezoid)."""
-    return 0.5 * h * (previous[1] * _c(previous[0]) + received[1] * _c(received[0]))
+def leader_velocity(received: Array, stamp: Array, t: Array) -> Array:
+    """V: the leader's velocity at t by its last message (theta, v, omega), stamped `stamp`,
+    brought forward by the message's own turn rate."""
+    return received[1] * _c(received[0] + received[2] * (t - stamp))
+
+
+def heading_consistency(received: Array, stamp: Array, state: ResidualState) -> Array:
+    """r_theta: a new message's heading change against its turn rates (0 without one)."""
+    new = stamp != state.stamp
+    dt = stamp - state.stamp
+    r = _wrap(received[0] - state.received[0]) - 0.5 * dt * (received[2] + state.received[2])
+    return jnp.where(new, r, 0.0)
 
 
 def residual_step(model: ResidualModel, state: ResidualState, measured: Array, received: Array,
-                  d: Array, h: Array) -> tuple[ResidualState, ResidualOutput]:  # fmt: skip
-    """One sample of the follower's filter: (its state at the sample, the residual)."""
+                  stamp: Array, t: Array, d: Array, h: Array,
+                  ) -> tuple[ResidualState, ResidualOutput]:  # fmt: skip
+    """One sample of the follower's filter at time t (period h): (its state at the sample, the
+    residual). `stamp`: when the data in `received` was the leader's."""
     z = measurement_position(measured)
     R = measurement_covariance(model, measured)
-    u = leader_displacement(received, state.received, h) - own_displacement(
+    velocity = leader_velocity(received, stamp, t)
+    u = 0.5 * h * (state.velocity + velocity) - own_displacement(
         model, measured, state.measured, d, h
     )
-    q_prior = state.q + u
+    z_prior = state.z_hat + u
     P_prior = state.P + model.process_noise**2 * h * jnp.eye(2)
-    nu = z - q_prior
+    nu = z - z_prior
     S = P_prior + R
     K = jnp.linalg.solve(S, P_prior).T  # P S^-1 (S and P symmetric)
-    q = q_prior + K @ nu
+    z_hat = z_prior + K @ nu
     eye = jnp.eye(2)
     P = (eye - K) @ P_prior @ (eye - K).T + K @ R @ K.T  # Joseph form: stays symmetric
-    r_theta = _wrap(received[0] - state.received[0]) - 0.5 * h * (received[2] + state.received[2])
+    r_theta = heading_consistency(received, stamp, state)
     nis = nu @ jnp.linalg.solve(S, nu) + (r_theta / model.heading_noise) ** 2
     started = state.started
     new = ResidualState(
-        q=jnp.where(started, q, z),
+        z_hat=jnp.where(started, z_hat, z),
         P=jnp.where(started, P, R + model.floor**2 * eye),
         measured=measured,
         received=received,
+        stamp=stamp,
+        velocity=velocity,
         started=jnp.array(True),
     )
     residual = jnp.where(started, jnp.concatenate([nu, r_theta[None]]), 0.0)

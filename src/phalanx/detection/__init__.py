@@ -1,5 +1,6 @@
 """Detection studies on a scenario (docs/detection.md): calibration of a detector's threshold
-to a false-alarm rate, and the evaluation of detectors against attack kinds."""
+to a false-alarm rate, and the evaluation of detectors against attack kinds. Monte Carlo runs
+of the engine, whose on-board residual and detectors are phalanx.detect, floors below."""
 
 from ._calibrate import Calibration, calibrate, per_hour
 from ._streams import Streams, recording, run_streams

@@ -34,7 +34,7 @@ from .._errors import DetectionError
 from ..detect import Detector, replay
 from ..scenario._calibration import RESIDUAL_KEYS
 from ..scenario._schema import Scenario
-from ._streams import Streams, recording, run_streams
+from ._streams import Streams, expected_hours, recording, run_streams
 
 MIN_EXPECTED_ALARMS = 3.0
 _UNITS = {"s": 3600.0, "min": 60.0, "h": 1.0, "day": 1.0 / 24.0}
@@ -233,32 +233,31 @@ def calibrate(
     their defaults). `streams`: reuse recorded attack-free streams instead of running."""
     options = dict(options or {})
     residual_keys = {k: options.pop(k) for k in list(options) if k in RESIDUAL_KEYS}
+    if streams is not None and residual_keys:
+        raise DetectionError(
+            f"{', '.join(residual_keys)}: recorded streams hold the residual of the keys they "
+            "were recorded with; record new ones with these keys instead"
+        )
     if scenario.detector is not None:
         base = scenario.detector.model_dump()
         residual_keys = {**{k: base[k] for k in RESIDUAL_KEYS}, **residual_keys}
     target = per_hour(false_alarms)
     det = build_detector(detector, {**options, **residual_keys})
     own = det_options(detector, options)
-    if runs < 1:
-        raise DetectionError(f"--runs {runs}: at least one run")
     if streams is None:
+        if runs < 1:
+            raise DetectionError(f"--runs {runs}: at least one run")
+        check_measurable(target, expected_hours(scenario, runs), runs)
         scn = recording(attack_free(scenario), {"kind": "chi2", "threshold": 1e12,
                                                 **residual_keys})  # fmt: skip
         seeds = list(range(first_seed, first_seed + runs))
         streams = run_streams(scn, seeds, _on_run(progress, runs, "calibration runs"))
     hours = streams.hours
-    if target * hours < MIN_EXPECTED_ALARMS:
-        per_run = hours / len(streams.seeds)
-        need = math.ceil(MIN_EXPECTED_ALARMS / target / per_run)
-        raise DetectionError(
-            f"{target:g} false alarms per hour cannot be measured on {hours:.3g} follower-hours "
-            f"({len(streams.seeds)} runs): at least {MIN_EXPECTED_ALARMS:g} alarms are expected "
-            f"for a rate to be calibrated; use --runs {need} or more, or a higher rate"
-        )
+    check_measurable(target, hours, len(streams.seeds))  # runs that stopped early count less
     threshold, alarms = threshold_for(det, streams.nis, hours, target)
     valid = np.isfinite(streams.nis)
     r = streams.residual[valid]
-    resolved = _resolved_residual(residual_keys)
+    resolved = _resolved_residual(streams.residual_keys)
     return Calibration(
         scenario=scenario.name,
         detector=detector,
@@ -275,6 +274,21 @@ def calibrate(
         nis_mean=float(np.nanmean(streams.nis)),
         residual_mean=[float(x) for x in r.mean(0)],
         residual_covariance=np.cov(r.T).tolist(),
+    )
+
+
+def check_measurable(target: float, hours: float, runs: int) -> None:
+    """Refuse a rate that `hours` follower-hours (of `runs` runs) cannot measure: fewer than
+    MIN_EXPECTED_ALARMS alarms expected."""
+    if target * hours >= MIN_EXPECTED_ALARMS:
+        return
+    if hours <= 0.0:
+        raise DetectionError(f"the {runs} runs recorded no follower sample (each stopped at once)")
+    need = math.ceil(MIN_EXPECTED_ALARMS / target / (hours / runs))
+    raise DetectionError(
+        f"{target:g} false alarms per hour cannot be measured on {hours:.3g} follower-hours "
+        f"({runs} runs): at least {MIN_EXPECTED_ALARMS:g} alarms are expected for a rate to be "
+        f"calibrated; use --runs {need} or more, or a higher rate"
     )
 
 

@@ -37,6 +37,7 @@ from jax import Array
 
 from .._errors import DetectionError
 from ..detect import Detector, replay
+from ..scenario._calibration import RESIDUAL_KEYS
 from ..scenario._schema import Scenario
 from ._calibrate import (
     Calibration,
@@ -44,9 +45,10 @@ from ._calibrate import (
     attack_free,
     build_detector,
     calibrate,
+    check_measurable,
     per_hour,
 )
-from ._streams import Streams, recording, run_streams
+from ._streams import Streams, expected_hours, recording, run_streams
 
 ATTACK_KINDS = ("bias", "ramp", "sine-0.1", "sine-1", "sine-2.3", "sine-5", "pulses", "replay")
 ROC_POINTS = 96
@@ -67,7 +69,12 @@ def attack_tables(kind: str, transmitter: int, onset: float, amplitude: float) -
         signal = {"kind": "pulse_train", "amplitude": amplitude, "period": 2.0, "width": 0.2,
                   "start": onset}  # fmt: skip
     elif kind.startswith("sine-"):
-        f = float(kind.removeprefix("sine-"))
+        try:
+            f = float(kind.removeprefix("sine-"))
+        except ValueError:
+            f = math.nan
+        if not (math.isfinite(f) and f > 0.0):
+            raise DetectionError(f"attack kind {kind!r}: sine-F with F a frequency in Hz > 0")
         signal = {"kind": "sine", "amplitude": amplitude, "frequency": f, "start": onset}
     else:
         raise DetectionError(
@@ -77,7 +84,7 @@ def attack_tables(kind: str, transmitter: int, onset: float, amplitude: float) -
             for field in ("v", "omega")]  # fmt: skip
 
 
-def _file_attacks(path: str, scn: Scenario) -> tuple[list[dict], float]:
+def _file_attacks(path: str) -> tuple[list[dict], float]:
     """The [[attacks]] of a scenario file (an attack.toml of `phalanx attack`) and their onset:
     the earliest start of its signals (0 if they act from the start)."""
     from ..scenario._load import load_scenario
@@ -110,10 +117,13 @@ class DetectionStudy:
 
 @eqx.filter_jit
 def _hits(detector: Detector, thresholds: Array, g: Array, mask: Array) -> Array:
+    valid = jnp.isfinite(g)  # a run that stopped early: no alarm after it stopped
+    g = jnp.nan_to_num(g, nan=0.0)
+
     def one(th):
         det = dataclasses.replace(detector, threshold=th)
         _, alarm = replay(det, g)  # (R, F, K)
-        return jnp.any(alarm & mask, axis=(1, 2))
+        return jnp.any(alarm & mask & valid, axis=(1, 2))
 
     return jax.lax.map(one, thresholds)
 
@@ -125,8 +135,8 @@ def _window_hits(detector: Detector, thresholds: np.ndarray, g: np.ndarray, lo: 
     mask = np.zeros(g.shape[-1], bool)
     mask[lo:hi] = True
     with jax.enable_x64(True):
-        hits = _hits(detector, jnp.asarray(thresholds, jnp.float64),
-                     jnp.asarray(np.nan_to_num(g, nan=0.0)), jnp.asarray(mask))  # fmt: skip
+        hits = _hits(detector, jnp.asarray(thresholds, jnp.float64), jnp.asarray(g),
+                     jnp.asarray(mask))  # fmt: skip
         return np.asarray(hits)
 
 
@@ -162,6 +172,22 @@ def evaluate(
     options = options or {}
     if not detectors:
         raise DetectionError("--detectors: name at least one detector kind")
+    for what, names in (("--detectors", detectors), ("--attacks", attacks)):
+        twice = sorted({n for n in names if list(names).count(n) > 1})
+        if twice:
+            raise DetectionError(f"{what}: {', '.join(twice)} named twice")
+    if not attacks:
+        raise DetectionError("--attacks: name at least one attack kind")
+    for what, n in (("--runs", runs), ("--attack-runs", attack_runs)):
+        if n < 1:
+            raise DetectionError(f"{what} {n}: at least one run")
+    for kind, own in options.items():
+        residual = sorted(set(own) & set(RESIDUAL_KEYS))
+        if residual:
+            raise DetectionError(
+                f"--option {kind}.{residual[0]}: the residual's keys are the scenario's, shared "
+                "by every detector; set them in its [detector] table"
+            )
     target = per_hour(false_alarms)
     t_final = float(scenario.sim.t_final)
     onset = t_final / 4.0 if onset is None else float(onset)
@@ -174,10 +200,14 @@ def evaluate(
     root = scenario.leader.robot
     for kind in attacks:
         if kind.startswith("file:"):
-            tables, start = _file_attacks(kind.removeprefix("file:"), scenario)
+            tables, start = _file_attacks(kind.removeprefix("file:"))
+            if start >= t_final:
+                raise DetectionError(f"--attacks {kind}: its attacks start at {start:g} s, at or "
+                                     f"after t_final = {t_final:g} s")  # fmt: skip
             plans.append((kind, tables, start))
         else:
             plans.append((kind, attack_tables(kind, root, onset, amplitude), onset))
+    check_measurable(target, expected_hours(scenario, runs), runs)
     say = _say(progress)
     clean_scn = recording(attack_free(scenario))
     clean = run_streams(clean_scn, list(range(1, runs + 1)),
@@ -197,9 +227,11 @@ def evaluate(
            ("probability", "delay_median", "delay_mean", "false_alarms_before", "auc")}  # fmt: skip
     roc_fa = np.full((*shape, ROC_POINTS), np.nan)
     roc_pd = np.full((*shape, ROC_POINTS), np.nan)
+    clean_hits: dict[tuple[str, int, int], np.ndarray] = {}
     for d, kind in enumerate(detectors):
         cal = calibrations[kind]
-        at = dataclasses.replace(built[kind], threshold=jnp.float64(cal.threshold))
+        with jax.enable_x64(True):  # the calibrated threshold to the last bit
+            at = dataclasses.replace(built[kind], threshold=jnp.float64(cal.threshold))
         grid = _threshold_grid(cal.threshold)
         for a, (name, _tables, start) in enumerate(plans):
             s = measured[name]
@@ -216,7 +248,9 @@ def evaluate(
             out["false_alarms_before"][d, a] = before / before_hours if before_hours else np.nan
             c0 = int(np.searchsorted(clean.time, start - 1e-9))
             c1 = int(np.searchsorted(clean.time, start + window + 1e-9))
-            p_fa = _window_hits(built[kind], grid, clean.nis, c0, c1).mean(1)
+            if (kind, c0, c1) not in clean_hits:  # attacks of one onset share the clean window
+                clean_hits[kind, c0, c1] = _window_hits(built[kind], grid, clean.nis, c0, c1)
+            p_fa = clean_hits[kind, c0, c1].mean(1)
             p_d = _window_hits(built[kind], grid, s.nis, k0, k1).mean(1)
             roc_fa[d, a], roc_pd[d, a] = p_fa, p_d
             out["auc"][d, a] = auc(p_fa, p_d)

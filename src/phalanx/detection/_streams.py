@@ -15,6 +15,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from .._errors import Problem, ScenarioError
+from ..scenario._calibration import RESIDUAL_KEYS
 from ..scenario._schema import Scenario
 
 NO_ALARM = 1e12  # the threshold of a run that only records g: the detector never alarms
@@ -31,6 +32,7 @@ class Streams:
     residual: np.ndarray  # (R, F, T, 3)
     failed: np.ndarray  # (R,) bool: the run stopped early (its samples after that are NaN)
     control_rate: float
+    residual_keys: dict  # the residual filter's keys the streams were recorded with
 
     @property
     def hours(self) -> float:
@@ -49,7 +51,7 @@ def recording(scn: Scenario, detector: dict | None = None) -> Scenario:
     table = detector
     if table is None:
         base = scn.detector.model_dump() if scn.detector is not None else {"kind": "chi2"}
-        residual = {k: base[k] for k in ("process_noise", "heading_noise", "floor") if k in base}
+        residual = {k: base[k] for k in RESIDUAL_KEYS if k in base}
         table = {"kind": "chi2", "threshold": NO_ALARM, **residual}
     return scn.replace({"sim.sample_rate": scn.sim.control_rate, "detector": table})
 
@@ -85,8 +87,15 @@ def run_streams(scn: Scenario, seeds: Sequence[int],
             on_run(k)
     assert followers is not None  # at least one seed
     rate = float(scn.sim.control_rate or 0.0)  # recording() refuses a continuous controller
+    assert scn.detector is not None  # recording() set it
+    keys = {k: getattr(scn.detector, k) for k in RESIDUAL_KEYS}
     return Streams(np.asarray(time), followers, tuple(int(s) for s in seeds), np.stack(nis),
-                   np.stack(residual), np.asarray(failed), rate)  # fmt: skip
+                   np.stack(residual), np.asarray(failed), rate, keys)  # fmt: skip
+
+
+def expected_hours(scn: Scenario, runs: int) -> float:
+    """The follower-hours `runs` runs of `scn` give if none stops early."""
+    return runs * len(scn.formation.edges) * float(scn.sim.t_final) / 3600.0
 
 
 def _pad(a: np.ndarray, n: int) -> np.ndarray:

@@ -91,10 +91,11 @@ def calibrated_threshold(table, source: str) -> float:
     ):
         theirs = cal[group]
         for key, value in ours.items():
-            if key in theirs and not _same(theirs[key], value):
+            if key not in theirs or not _same(theirs[key], value):
+                was = f"{key} = {theirs[key]!r}" if key in theirs else f"no {key}"
                 raise ScenarioError(source, [Problem(
                     f"detector.{key}", f"is {value!r}, but {path} was calibrated with "
-                    f"{key} = {theirs[key]!r}: recalibrate, or use that value"
+                    f"{was}: recalibrate, or use that value"
                 )])  # fmt: skip
     return float(cal["threshold"])
 
