@@ -48,13 +48,13 @@ def initial_detection(
 
 
 def detection_step(detection: Detection, state: DetectionState, measured: Array,
-                   received: Array, stamp: Array, t: Array, d: Array, h: Array,
+                   received: Array, stamp: Array, d: Array, h: Array,
                    ) -> tuple[DetectionState, DetectionRecord]:  # fmt: skip
-    """Every follower's residual and detector at a sample at time t: measured (F, 5) as the
-    sensors gave it, received (F, 3) as the network delivered it, stamp (F,) when that data
-    was the leader's, d (F,) the sensor offsets, h the control period."""
-    residual_state, out = jax.vmap(residual_step, in_axes=(0, 0, 0, 0, 0, None, 0, None))(
-        detection.residual, state.residual, measured, received, stamp, t, d, h
+    """Every follower's residual and detector at a sample: measured (F, 5) as the sensors gave
+    it, received (F, 3) as the network delivered it, stamp (F,) when that data was the
+    leader's, d (F,) the sensor offsets, h the control period."""
+    residual_state, out = jax.vmap(residual_step, in_axes=(0, 0, 0, 0, 0, 0, None))(
+        detection.residual, state.residual, measured, received, stamp, d, h
     )
     detector_state, statistic, alarm = jax.vmap(detection.detector.step)(state.detector, out.nis)
     record = DetectionRecord(out.residual, out.nis, statistic, alarm.astype(statistic.dtype))

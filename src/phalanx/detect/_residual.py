@@ -11,13 +11,14 @@ and it moves by the leader's displacement minus the sensor's (eq. 2, differentia
     z_k = z_{k-1} + u_k + w_k,
     u_k = h/2 (V_k-1 + V_k)                                                 received, trapezoid
           - v_j h c(theta_a + omega_j h / 2) - d_j (c(theta_j,k) - c(theta_a))     own motion
-    V_k = v_i c(theta_i + omega_i (t_k - s_k))      the last message, stamped s_k, brought to t_k
+    V_k = v_i c(theta_i)                             the last message the follower holds
 
 with c(a) = (cos a, sin a), theta_a = theta_j,k - omega_j h, and (v_j, omega_j) the follower's
-own velocity over the period (its encoders' mean, or the mean of its two measurements). A
-message that arrives late, or a period without one (loss, a lower message rate), is brought
-forward by its own turn rate from its stamp. A Kalman filter on z with the received data as
-its input gives the innovation
+own velocity over the period (its encoders' mean, or the mean of its two measurements). The
+held message is taken as current, as the controller takes it: a stale one (a replay, a long
+delay) then shows as an inconsistency once the leader turns, and a short gap (loss, jitter, a
+lower message rate) costs the small error of a zero-order hold. A Kalman filter on z with the
+received data as its input gives the innovation
 
     nu_k = z_k - (z_hat_{k-1} + u_k),   S_k = P_k|k-1 + R_k
 
@@ -116,10 +117,9 @@ def own_displacement(model: ResidualModel, measured: Array, previous: Array, d: 
     return v * h * _c(theta_a + 0.5 * w * h) + d * (_c(theta) - _c(theta_a))
 
 
-def leader_velocity(received: Array, stamp: Array, t: Array) -> Array:
-    """V: the leader's velocity at t by its last message (theta, v, omega), stamped `stamp`,
-    brought forward by the message's own turn rate."""
-    return received[1] * _c(received[0] + received[2] * (t - stamp))
+def leader_velocity(received: Array) -> Array:
+    """V: the leader's velocity by the message (theta, v, omega) the follower holds."""
+    return received[1] * _c(received[0])
 
 
 def heading_consistency(received: Array, stamp: Array, state: ResidualState) -> Array:
@@ -131,13 +131,13 @@ def heading_consistency(received: Array, stamp: Array, state: ResidualState) -> 
 
 
 def residual_step(model: ResidualModel, state: ResidualState, measured: Array, received: Array,
-                  stamp: Array, t: Array, d: Array, h: Array,
+                  stamp: Array, d: Array, h: Array,
                   ) -> tuple[ResidualState, ResidualOutput]:  # fmt: skip
-    """One sample of the follower's filter at time t (period h): (its state at the sample, the
-    residual). `stamp`: when the data in `received` was the leader's."""
+    """One sample of the follower's filter (period h): (its state at the sample, the residual).
+    `stamp`: when the data in `received` was the leader's."""
     z = measurement_position(measured)
     R = measurement_covariance(model, measured)
-    velocity = leader_velocity(received, stamp, t)
+    velocity = leader_velocity(received)
     u = 0.5 * h * (state.velocity + velocity) - own_displacement(
         model, measured, state.measured, d, h
     )

@@ -267,7 +267,7 @@ def control(loop: ClosedLoop, hw: Hardware, stepping: Stepping, carry: StepState
     if hw.detection is not None:
         assert detection is not None and detected is not None  # a detector carries its state
         new_state, new_record = detection_step(
-            hw.detection, detection, now.measured, sensed.received, sensed.sent, t,
+            hw.detection, detection, now.measured, sensed.received, sensed.sent,
             sensed.measurement.d, jnp.asarray(hw.period),
         )  # fmt: skip
         detection = rows_where(due, new_state, detection)
