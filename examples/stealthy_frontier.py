@@ -1,7 +1,7 @@
 """The stealthy frontier (docs/detection.md; docs/findings.md section 9): how much damage an
 attacker does while no detector alarms, against the false-alarm rate the detector is allowed.
 
-    python examples/stealthy_frontier.py [--t-final 20] [--rates 1,10,100]
+    python examples/stealthy_frontier.py [--t-final 20] [--rates 1,3,10]
         [--detectors chi2,windowed-chi2,cusum] [--controllers secure,secure-hardened]
         [--iterations 15] [--lr 0.05] [--horizon 2] [--budget v=0.3,omega=0.3]
         [--out runs/frontier]
@@ -15,7 +15,9 @@ objective: the fleet RMS e1 over its second half), for each controller:
    worst undetected one (`stealthy=`): the same budget, start, iterations and gradient; the
    stealthy attack starts from no attack, the unconstrained one from the best sinusoid;
 3. each found attack replayed (`simulate`): its objective, and its alarms (0 for a stealthy
-   one, checked by simulation).
+   one, checked by simulation; more only where the attack-free run of the seed already
+   alarms, so that no attack is undetected there: keep the rates low enough for the run's
+   follower-hours).
 
 Writes OUT/frontier.csv and OUT/frontier.png and prints the table as markdown.
 """
@@ -49,7 +51,7 @@ def scenario(t_final: float, controller: str) -> px.Scenario:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--t-final", type=float, default=20.0)
-    ap.add_argument("--rates", default="1,10,100", help="false alarms per hour")
+    ap.add_argument("--rates", default="1,3,10", help="false alarms per hour")
     ap.add_argument("--detectors", default="chi2,windowed-chi2,cusum")
     ap.add_argument("--controllers", default="secure,secure-hardened")
     ap.add_argument("--iterations", type=int, default=15)
