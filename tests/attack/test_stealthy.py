@@ -4,14 +4,13 @@ alarms is scaled down until it raises none; the command line writes it and says 
 
 from __future__ import annotations
 
-import tomllib
-
 import numpy as np
 import pytest
+import xarray as xr
 from tests.cli.helpers import assert_bad_input, invoke
 
 import phalanx as px
-from phalanx.attack._objective import trace_of_dataset
+from phalanx.attack._objective import make_objective, trace_of_dataset
 from phalanx.attack._stealth import alarms_of, scaled_tables, undetected
 from phalanx.attack._synthesize import setup_problem
 
@@ -32,26 +31,54 @@ def onboard() -> px.Scenario:
 
 
 @pytest.fixture(scope="module")
-def found():
-    return px.synthesize_attack(onboard(), stealthy="cusum", budget="v=0.3,omega=0.3",
-                                objective_window=(1.0, T), iterations=4, restarts=1,
-                                learning_rate=0.05)  # fmt: skip
+def written(tmp_path_factory):
+    """`phalanx attack --stealthy cusum --threshold 25` of onboard(): its output folder (one
+    synthesis, shared: its compilation is this module's cost)."""
+    from typer.testing import CliRunner
+
+    out = tmp_path_factory.mktemp("stealthy") / "out"
+    sets = [a for k, v in BASE.items() if k != "controller.rbf.levels"
+            for a in ("--set", f"{k}={v}")]  # fmt: skip
+    result = invoke(CliRunner(), "attack", "paper-sine", *sets, "--set",
+                    "controller.rbf.levels=[-1.0, 1.0]", "--stealthy", "cusum", "--threshold",
+                    str(THRESHOLD), "--budget", "v=0.3,omega=0.3", "--iterations", "4",
+                    "--restarts", "1", "--lr", "0.05", "--objective-window", f"1:{T}",
+                    "--sine-frequencies", "2", "--sine-phases", "1", "--out", str(out),
+                    "--quiet")  # fmt: skip
+    assert result.exit_code == 0, result.output
+    return out
 
 
-def test_the_stealthy_attacks_replay_raises_no_alarm(found):
-    assert found.stealth is not None and found.stealth.alarms == 0
+def test_the_stealthy_attacks_replay_raises_no_alarm(written):
+    report = (written / "report.md").read_text()
+    assert "stealthy: the cusum detector's statistic kept below its threshold 25" in report
+    assert "Its replay raises no alarm (checked by simulation)" in report
     # checked again here by simulation of the written scenario, not by the synthesis' word
-    again = px.simulate(px.load_scenario(tomllib.loads(found.scenario.to_toml())))
+    scn = px.load_scenario(written / "attack.toml")
+    assert scn.detector is not None and scn.detector.threshold == THRESHOLD
+    again = px.simulate(scn)
     assert alarms_of(again) == 0 and np.nanmax(again.detector_statistic.values) <= THRESHOLD
-    assert again.sizes["time"] == found.scenario.sim.control_rate * T + 1  # every sample
-    # and it is an attack: false data on the links, doing at least what no attack does
+    assert again.sizes["time"] == scn.sim.control_rate * T + 1  # every sample recorded
+    # and it is an attack: false data on the links, doing more than no attack does
     assert np.abs(again.attack_v.values[np.isfinite(again.attack_v.values)]).max() > 0.0
     clean = px.simulate(onboard().replace({"attacks": []}))
     assert alarms_of(clean) == 0
-    # the optimiser climbed from no attack (its first iterate): the found one does more harm
-    no_attack = float(found.problem.objective(trace_of_dataset(clean)))
-    assert found.value > no_attack
-    assert found.history.objective.values[0, 0] == pytest.approx(no_attack, rel=1e-9)
+    objective = make_objective("rms_e1", 1.0, T)
+    no_attack = float(objective(trace_of_dataset(clean)))
+    assert float(objective(trace_of_dataset(again))) > no_attack
+    # the optimiser climbed from no attack (its first iterate, the objective itself)
+    history = xr.load_dataset(written / "attack.nc", engine="h5netcdf")
+    assert float(history.objective.values[0, 0]) == pytest.approx(no_attack, rel=1e-9)
+
+
+def test_the_api_takes_the_detector_to_evade():
+    problem = setup_problem(onboard().replace({"detector": None}), budget="v=0.3",
+                            stealthy={"kind": "cusum", "threshold": THRESHOLD})  # fmt: skip
+    assert problem.stealth is not None and problem.stealth.threshold == THRESHOLD
+    assert problem.base.detector is not None and problem.base.sim.sample_rate == 100.0
+    import inspect
+
+    assert "stealthy" in inspect.signature(px.synthesize_attack).parameters
 
 
 def test_the_same_budget_unhidden_is_seen():
@@ -78,26 +105,6 @@ def test_an_attack_that_alarms_is_scaled_down_until_it_raises_none():
     assert alarms_of(px.simulate(problem.scenario_of_tables(louder))) > 0
 
 
-def test_the_command_writes_the_undetected_attack(tmp_path):
-    from typer.testing import CliRunner
-
-    out = tmp_path / "stealthy"
-    sets = [a for k, v in BASE.items() if k != "controller.rbf.levels"
-            for a in ("--set", f"{k}={v}")]  # fmt: skip
-    result = invoke(CliRunner(), "attack", "paper-sine", *sets, "--set",
-                    "controller.rbf.levels=[-1.0, 1.0]", "--stealthy", "cusum", "--threshold",
-                    str(THRESHOLD), "--budget", "v=0.3,omega=0.3", "--iterations", "2",
-                    "--restarts", "1", "--lr", "0.01", "--horizon", "1", "--objective-window",
-                    f"1:{T}", "--sine-frequencies", "2", "--sine-phases", "1", "--out",
-                    str(out), "--quiet")  # fmt: skip
-    assert result.exit_code == 0, result.output
-    report = (out / "report.md").read_text()
-    assert "stealthy: the cusum detector's statistic kept below its threshold 25" in report
-    assert "Its replay raises no alarm (checked by simulation)" in report
-    replayed = px.simulate(px.load_scenario(out / "attack.toml"))
-    assert alarms_of(replayed) == 0
-
-
 @pytest.mark.parametrize(
     ("args", "fragments"),
     [
@@ -117,23 +124,14 @@ def test_bad_stealthy_options_give_one_line_and_exit_2(tmp_path, args, fragments
     assert_bad_input(result, *fragments)
 
 
-def test_the_sinusoid_warm_start_runs_in_float64_from_a_float32_process():
+def test_the_sinusoid_warm_start_runs_in_float64_in_a_float32_process():
     # the API's warm_start="sinusoid" simulates the grid before the synthesis: scoped float64
-    import subprocess
-    import sys
+    import jax
 
-    code = (
-        "import jax, phalanx as px\n"
-        "assert not jax.config.jax_enable_x64\n"
-        "scn = px.load_scenario('paper-sine', ['sim.t_final=0.3', 'sim.control_rate=50',"
-        " 'controller.rbf.levels=[-1.0, 1.0]'])\n"
-        "from phalanx.attack._synthesize import _warm_start, setup_problem\n"
-        "z = _warm_start(setup_problem(scn, budget='v=0.3'), 'sinusoid')\n"
-        "assert z.shape[0] == 3 and z.dtype.name == 'float64'\n"
-    )
-    import os
+    from phalanx.attack._synthesize import _warm_start
 
-    env = {k: v for k, v in os.environ.items() if k != "JAX_ENABLE_X64"}  # the CLI tests set it
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          timeout=600, env=env)  # fmt: skip
-    assert done.returncode == 0, done.stderr[-2000:]
+    with jax.enable_x64(False):  # a process that never asked for float64
+        scn = px.load_scenario("paper-sine", ["sim.t_final=0.3", "sim.control_rate=50",
+                                              "controller.rbf.levels=[-1.0, 1.0]"])  # fmt: skip
+        z = _warm_start(setup_problem(scn, budget="v=0.3"), "sinusoid")
+    assert z.shape[0] == 3 and z.dtype.name == "float64"

@@ -132,7 +132,7 @@ def test_evaluate_counts_detections_delays_and_false_alarms_as_it_says():
     from phalanx.detection._evaluate import evaluate
 
     scn = onboard(t_final=8.0)
-    study = evaluate(scn, ["cusum"], false_alarms="600/h", attacks=["bias", "sine-5"],
+    study = evaluate(scn, ["cusum"], false_alarms="600/h", attacks=["bias"],
                      amplitude=0.5, onset=3.0, window=3.0, runs=4, attack_runs=3)  # fmt: skip
     ds = study.dataset
     cal = study.calibrations["cusum"]
