@@ -77,6 +77,35 @@ def group_bars(
 
 
 @contextlib.contextmanager
+def count_bars(
+    progress: bool | Callable[[str, int, int], None],
+) -> Iterator[Callable[[str, int, int], None]]:
+    """Bars over counted steps (the runs of a Monte Carlo), one per `what`, added as the steps
+    come; yields on_step(what, k, n) for step k (from 0) of n. Closed on leaving, errors too."""
+    if callable(progress):
+        yield progress
+        return
+    if not progress:
+        yield lambda what, k, n: None
+        return
+    from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
+    from rich.progress import Progress as RichProgress
+
+    bar = RichProgress(TextColumn("[bold]{task.description}"), BarColumn(),
+                       MofNCompleteColumn(), TimeElapsedColumn(),
+                       console=stderr_console())  # fmt: skip
+    with bar:
+        tasks: dict[str, Any] = {}
+
+        def on_step(what: str, k: int, n: int) -> None:
+            if what not in tasks:
+                tasks[what] = bar.add_task(what, total=n)
+            bar.update(tasks[what], completed=k + 1)
+
+        yield on_step
+
+
+@contextlib.contextmanager
 def sweep_bar(
     name: str, progress: bool | Callable[[Any], None]
 ) -> Iterator[tuple[Callable[[int, int], None], Callable[[Any], None]]]:

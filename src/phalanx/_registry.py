@@ -238,7 +238,9 @@ def _by_name_plant(implementation: type) -> Callable[..., Any]:
     return build
 
 
-DETECTOR_TABLE_KEYS = ("threshold", "calibration", "process_noise", "heading_noise", "floor")
+DETECTOR_THRESHOLD_KEYS = ("threshold", "calibration")  # the [detector] table's own keys ...
+DETECTOR_RESIDUAL_KEYS = ("process_noise", "heading_noise", "floor")  # ... and its residual's
+DETECTOR_TABLE_KEYS = DETECTOR_THRESHOLD_KEYS + DETECTOR_RESIDUAL_KEYS
 
 
 def _by_name_detector(implementation: type) -> Callable[..., Any]:

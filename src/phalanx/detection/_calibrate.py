@@ -251,7 +251,11 @@ def calibrate(
         scn = recording(attack_free(scenario), {"kind": "chi2", "threshold": 1e12,
                                                 **residual_keys})  # fmt: skip
         seeds = list(range(first_seed, first_seed + runs))
-        streams = run_streams(scn, seeds, _on_run(progress, runs, "calibration runs"))
+        from .._progress import count_bars
+
+        step = (lambda what, k, n: progress(k)) if callable(progress) else progress
+        with count_bars(step) as on_step:
+            streams = run_streams(scn, seeds, lambda k: on_step("calibration runs", k, runs))
     hours = streams.hours
     check_measurable(target, hours, len(streams.seeds))  # runs that stopped early count less
     threshold, alarms = threshold_for(det, streams.nis, hours, target)
@@ -307,25 +311,3 @@ def _resolved_residual(given: dict[str, Any]) -> dict[str, Any]:
 
     fields = DetectorTable.model_fields
     return {k: given.get(k, fields[k].default) for k in RESIDUAL_KEYS}
-
-
-def _on_run(progress, total: int, what: str) -> Callable[[int], None] | None:
-    if callable(progress):
-        return progress
-    if not progress:
-        return None
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
-    from .._progress import stderr_console
-
-    bar = Progress(TextColumn(f"[bold]{what}"), BarColumn(), MofNCompleteColumn(),
-                   TimeElapsedColumn(), console=stderr_console(), transient=True)  # fmt: skip
-    task = bar.add_task(what, total=total)
-    bar.start()
-
-    def on_run(k: int) -> None:
-        bar.update(task, completed=k + 1)
-        if k + 1 >= total:
-            bar.stop()
-
-    return on_run

@@ -36,6 +36,7 @@ import xarray as xr
 from jax import Array
 
 from .._errors import DetectionError
+from .._progress import count_bars
 from ..detect import Detector, replay
 from ..scenario._calibration import RESIDUAL_KEYS
 from ..scenario._schema import Scenario
@@ -208,20 +209,19 @@ def evaluate(
         else:
             plans.append((kind, attack_tables(kind, root, onset, amplitude), onset))
     check_measurable(target, expected_hours(scenario, runs), runs)
-    say = _say(progress)
-    clean_scn = recording(attack_free(scenario))
-    clean = run_streams(clean_scn, list(range(1, runs + 1)),
-                        lambda k: say("attack-free runs", k, runs))  # fmt: skip
+    measured: dict[str, Streams] = {}
+    with count_bars(progress) as on_step:
+        clean = run_streams(recording(attack_free(scenario)), list(range(1, runs + 1)),
+                            _steps(on_step, "attack-free runs", runs))  # fmt: skip
+        for a, (name, tables, _start) in enumerate(plans):
+            scn = recording(scenario.replace({"attacks": tables}))
+            seeds = list(range(1_000_000 * (a + 1), 1_000_000 * (a + 1) + attack_runs))
+            measured[name] = run_streams(scn, seeds, _steps(on_step, name, attack_runs))
     calibrations = {
         k: calibrate(scenario, k, target, options=options.get(k, {}), streams=clean)
         for k in detectors
     }
     rate = clean.control_rate
-    measured: dict[str, Streams] = {}
-    for a, (name, tables, _start) in enumerate(plans):
-        scn = recording(scenario.replace({"attacks": tables}))
-        seeds = list(range(1_000_000 * (a + 1), 1_000_000 * (a + 1) + attack_runs))
-        measured[name] = run_streams(scn, seeds, _counter(say, name, attack_runs))
     shape = (len(detectors), len(plans))
     out = {n: np.full(shape, np.nan) for n in
            ("probability", "delay_median", "delay_mean", "false_alarms_before", "auc")}  # fmt: skip
@@ -308,33 +308,9 @@ def auc(p_fa: np.ndarray, p_d: np.ndarray) -> float:
     return float(np.sum(np.diff(x) * (y[1:] + y[:-1]) / 2.0))
 
 
-def _counter(say: Callable[[str, int, int], None], what: str, n: int) -> Callable[[int], None]:
-    return lambda k: say(what, k, n)
-
-
-def _say(progress) -> Callable[[str, int, int], None]:
-    if callable(progress):
-        return progress
-    if not progress:
-        return lambda what, k, n: None
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
-    from .._progress import stderr_console
-
-    bar = Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-                   TimeElapsedColumn(), console=stderr_console())  # fmt: skip
-    tasks: dict[str, Any] = {}
-
-    def on_run(what: str, k: int, n: int) -> None:
-        if not tasks:
-            bar.start()
-        if what not in tasks:
-            tasks[what] = bar.add_task(what, total=n)
-        bar.update(tasks[what], completed=k + 1)
-        if k + 1 >= n and all(t.finished for t in bar.tasks):
-            bar.stop()
-
-    return on_run
+def _steps(on_step: Callable[[str, int, int], None], what: str, n: int) -> Callable[[int], None]:
+    """run_streams' callback (run k) as a step of the bar `what` of n."""
+    return lambda k: on_step(what, k, n)
 
 
 def write_study(study: DetectionStudy, out: Path, command: str | None = None) -> list[Path]:

@@ -25,10 +25,11 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
+from .. import _registry
 from .._errors import Problem, ScenarioError
 
-RESIDUAL_KEYS = ("process_noise", "heading_noise", "floor")
-THRESHOLD_KEYS = ("threshold", "calibration")
+RESIDUAL_KEYS = _registry.DETECTOR_RESIDUAL_KEYS
+THRESHOLD_KEYS = _registry.DETECTOR_THRESHOLD_KEYS
 
 
 def calibration_path(table, source: str) -> Path:
