@@ -44,6 +44,7 @@ __all__ = [
     "Replay",
     "ResultError",
     "RunInterrupted",
+    "SafetyFilter",
     "Scenario",
     "ScenarioError",
     "ScenarioWarning",
@@ -61,6 +62,7 @@ __all__ = [
     "bundled_scenarios",
     "bundled_sweeps",
     "calibrate_detector",
+    "collisions",
     "compare",
     "controller_kinds",
     "detector_kinds",
@@ -78,11 +80,14 @@ __all__ = [
     "register_controller",
     "register_detector",
     "register_plant",
+    "register_safety_filter",
     "register_signal",
     "replay",
     "report",
     "run_fleet",
     "run_sweep",
+    "safety_filter_kinds",
+    "safety_metrics",
     "save",
     "signal_kinds",
     "sim",
@@ -96,6 +101,11 @@ __all__ = [
 _LAZY = {  # public name -> (private module, name there); imported on first use
     "detector_kinds": ("._plugins", "detector_kinds"),
     "register_detector": ("._plugins", "register_detector"),
+    "register_safety_filter": ("._plugins", "register_safety_filter"),
+    "safety_filter_kinds": ("._plugins", "safety_filter_kinds"),
+    "SafetyFilter": (".safety._filter", "SafetyFilter"),
+    "safety_metrics": (".analysis._safety", "safety_metrics"),
+    "collisions": (".analysis._safety", "collisions"),
     "evaluate_detectors": (".detection._evaluate", "evaluate"),
     "calibrate_detector": (".detection._calibrate", "calibrate"),
     "Detector": (".detect._detectors", "Detector"),
@@ -229,13 +239,16 @@ if TYPE_CHECKING:
         register_controller,
         register_detector,
         register_plant,
+        register_safety_filter,
         register_signal,
+        safety_filter_kinds,
         signal_kinds,
     )
     from ._signals import Signal
     from ._simulation import build, simulate, solve_chunk
     from ._warnings import ScenarioWarning
     from .analysis._metrics import MetricWarning, Window, metrics
+    from .analysis._safety import collisions, safety_metrics
     from .attack._objective import Trace as AttackTrace
     from .attack._synthesize import AttackSynthesis, synthesize_attack
     from .control._base import ControllerSignals, FollowerController, Measurement, Oracle
@@ -251,6 +264,7 @@ if TYPE_CHECKING:
     from .io._results import open_result, save
     from .plants._base import Plant
     from .reports import report
+    from .safety._filter import SafetyFilter
     from .scenario._build import BuiltScenario
     from .scenario._load import bundled_scenarios, load_scenario
     from .scenario._schema import Scenario

@@ -92,6 +92,22 @@ def register_detector(
     _registry.detectors.register(kind, detector, options, build)
 
 
+def register_safety_filter(
+    kind: str,
+    safety_filter: type,
+    options: type[pydantic.BaseModel],
+    *,
+    build: Callable[[Any], Any] | None = None,
+) -> None:
+    """Make `[safety] kind = "<kind>"` usable in scenarios (docs/safety.md).
+
+    `safety_filter`: a `phalanx.SafetyFilter` subclass (`__call__(scene, tau_nominal)`
+    returning a `phalanx.safety.Filtered`); `options`: a pydantic model of its own scenario
+    keys (the [safety] table's robots, look_ahead and sensing_range are phalanx's);
+    `build(options)`: the filter from its options (default: the fields by name)."""
+    _registry.safety_filters.register(kind, safety_filter, options, build)
+
+
 def controller_kinds() -> tuple[str, ...]:
     """Every controller kind a scenario can name: phalanx's own, registered and installed."""
     return _registry.controllers.names()
@@ -110,3 +126,8 @@ def signal_kinds() -> tuple[str, ...]:
 def detector_kinds() -> tuple[str, ...]:
     """Every detector kind a scenario's [detector] table can name."""
     return _registry.detectors.names()
+
+
+def safety_filter_kinds() -> tuple[str, ...]:
+    """Every safety filter kind a scenario's [safety] table can name."""
+    return _registry.safety_filters.names()

@@ -253,6 +253,19 @@ def _by_name_detector(implementation: type) -> Callable[..., Any]:
     return build
 
 
+SAFETY_TABLE_KEYS = ("robots", "look_ahead", "sensing_range")  # the [safety] table's own keys
+
+
+def _by_name_safety_filter(implementation: type) -> Callable[..., Any]:
+    def build(table):
+        fields = _fields(table)
+        for common in SAFETY_TABLE_KEYS:
+            fields.pop(common, None)  # the [safety] table's own keys, not the filter's
+        return implementation(**fields)
+
+    return build
+
+
 def _by_name_signal(implementation: type) -> Callable[..., Any]:
     def build(table, t_final):
         return implementation(**_fields(table))
@@ -291,4 +304,12 @@ detectors = Registry(
     base="phalanx.detect._detectors:Detector",
     table_base="phalanx.scenario._kinds:DetectorTable",
     default_build=_by_name_detector,
+)
+safety_filters = Registry(
+    what="safety_filter",
+    group="phalanx.safety_filters",
+    builtins="phalanx.scenario._safety_kinds",
+    base="phalanx.safety._filter:SafetyFilter",
+    table_base="phalanx.scenario._kinds:SafetyTable",
+    default_build=_by_name_safety_filter,
 )

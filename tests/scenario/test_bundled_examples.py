@@ -17,7 +17,14 @@ from phalanx.scenario._build import build
 from phalanx.scenario._load import bundled_description, load_scenario
 from phalanx.sim._simulate import integrate
 
-NEW = ("tree-20", "wedge-to-column", "uncertain-random")
+NEW = (
+    "tree-20",
+    "wedge-to-column",
+    "uncertain-random",
+    "v-through-gap",
+    "crossing-branches",
+    "tree-20-obstacles",
+)
 
 
 @pytest.mark.parametrize("name", NEW)

@@ -15,6 +15,11 @@ maximises an error, minimises an exit time):
   first exit of a discrete hazard: p_k = sigmoid((|e1_k| - b) / s), survival S_k =
   prod_{j<k} (1 - p_j), T = sum_k t_k p_k S_k + t1 S_K; the hard first-exit time is reported
   next to it. A formation that never leaves gives t1.
+- `min_distance`: a crash. The least clearance (gap minus radii, docs/safety.md) of the
+  follower (or of every follower) to any robot or obstacle over the window, which the attacker
+  minimises; relaxed for gradients into the soft minimum -s log mean exp(-c / s) over samples
+  (and followers), s = `softness` [m]. It is at most the hard minimum plus s log(n) and tends to
+  it as s -> 0. The hard minimum is reported next to it.
 - a function of your own: `objective=fn` (fn(trace) -> scalar, maximised; jax-traceable).
 """
 
@@ -33,7 +38,8 @@ from jax import Array
 
 from .._errors import AttackError
 
-OBJECTIVES = ("rms_e1", "rms_e2", "ise_e1", "ise_e2", "max_e1", "max_e2", "exit_time")
+OBJECTIVES = ("rms_e1", "rms_e2", "ise_e1", "ise_e2", "max_e1", "max_e2", "exit_time",
+              "min_distance")  # fmt: skip
 
 
 class Trace(NamedTuple):
@@ -45,6 +51,8 @@ class Trace(NamedTuple):
     tau: Array  # (T, F, 2)
     attack: Array  # (T, F, 3) the false data received, fields (theta, v, omega)
     statistic: Array | None = None  # (T, F) the on-board detector's statistic, if one runs
+    clearance: Array | None = None  # (T, F) each follower's least clearance to a robot or an
+    # obstacle [m] (safety/), for `min_distance`
 
 
 def trace_of_dataset(ds: xr.Dataset) -> Trace:
@@ -61,7 +69,21 @@ def trace_of_dataset(ds: xr.Dataset) -> Trace:
         None
         if "detector_statistic" not in ds
         else jnp.asarray(f.detector_statistic.transpose("time", "robot").values),
+        None if "clearance_robots" not in ds else jnp.asarray(_least_clearance(f)),
     )
+
+
+def _least_clearance(f: xr.Dataset) -> np.ndarray:
+    gap = f.clearance_robots.transpose("time", "robot").values
+    if "clearance_obstacles" in f:
+        gap = np.fmin(gap, f.clearance_obstacles.transpose("time", "robot").values)
+    return gap
+
+
+def least_clearance(record) -> Array:
+    """(F,) each follower's least clearance in an engine Record (safety/)."""
+    gap = record.safety.clearance
+    return jnp.minimum(gap.robots, gap.obstacles)
 
 
 _VARS = ("theta", "v", "w")  # the result's attack_* variables, in network._attacks.FIELDS order
@@ -82,7 +104,7 @@ class Objective:
     @property
     def sense(self) -> float:
         """+1: the attacker maximises it; -1: minimises it (an exit time)."""
-        return -1.0 if self.name == "exit_time" else 1.0
+        return -1.0 if self.name in ("exit_time", "min_distance") else 1.0
 
     @property
     def unit(self) -> str:
@@ -94,6 +116,7 @@ class Objective:
             "max_e1": "m",
             "max_e2": "rad",
             "exit_time": "s",
+            "min_distance": "m",
         }.get(self.name, "")
 
     def describe(self) -> str:
@@ -109,6 +132,11 @@ class Objective:
         idx = np.nonzero(np.asarray(inside))[0]
         pick = (lambda a: a[idx]) if self.follower is None else (lambda a: a[idx, self.follower])
         tw = t[idx]
+        if self.name == "min_distance":
+            if trace.clearance is None:
+                raise AttackError("objective min_distance: the run records no clearances")
+            c = pick(trace.clearance)
+            return -self.softness * jax.nn.logsumexp(-c / self.softness, b=1.0 / c.size)
         quantity = self.name[-2:] if self.name != "exit_time" else "e1"
         e = pick(trace.e1 if quantity == "e1" else trace.e2)
         e = e[:, None] if e.ndim == 1 else e
@@ -120,6 +148,14 @@ class Objective:
         if self.name.startswith("max"):
             return jnp.mean(jnp.abs(e) ** self.power) ** (1.0 / self.power)
         return soft_exit_time(tw, jnp.max(jnp.abs(e), axis=1), self.band, self.softness)
+
+    def hard_min_distance(self, trace: Trace) -> float:
+        """min_distance: the least clearance in the window (the objective is its soft form)."""
+        t = np.asarray(trace.time)
+        inside = (t >= self.t_start) & (t <= self.t_end)
+        assert trace.clearance is not None  # min_distance runs record clearances
+        c = np.asarray(trace.clearance)[inside]
+        return float(c.min() if self.follower is None else c[:, self.follower].min())
 
     def hard_exit_time(self, trace: Trace) -> float:
         """exit_time: the first sample in the window at which |e1| > band (t_end if none)."""

@@ -123,9 +123,15 @@ class AttackProblem:
             )
         objective = objective_fn(built)
         custom = objective.name == "custom"
+        crash = objective.name == "min_distance"
+        if crash and built.loop.safety is None:
+            raise AttackError(
+                f"{scn.name}: objective min_distance needs the robots' clearances: give the "
+                "scenario [[obstacles]], a robot radius or [safety] (docs/safety.md)"
+            )
         engine = SampledRollout if built.hardware is not None else Rollout
-        rollout = engine(built, reach, gradient, full_trace=custom)
-        forward = engine(built, reach, None, full_trace=custom)
+        rollout = engine(built, reach, gradient, full_trace=custom, clearance=crash)
+        forward = engine(built, reach, None, full_trace=custom, clearance=crash)
         stealth = None
         if stealthy:
             assert built.hardware is not None and built.hardware.detection is not None

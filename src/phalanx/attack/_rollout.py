@@ -30,7 +30,7 @@ from ..network._attacks import FIELDS, LinkAttack, NetworkAttacks
 from ..scenario._build import BuiltScenario
 from ..sim._closed_loop import ClosedLoop, FleetState, restarted_controllers
 from ..sim._simulate import padded_times, plan_chunks, sample_times, solve_body, solve_chunk_saving
-from ._objective import Trace
+from ._objective import Trace, least_clearance
 from ._reach import Reach
 
 
@@ -62,6 +62,13 @@ def errors_torques_attacks(loop: ClosedLoop, t: Array, y: FleetState):
     """What an objective of your own sees (Trace)."""
     record = loop.record(t, y)
     return record.e1, record.e2, record.tau, record.attack
+
+
+def with_clearances(loop: ClosedLoop, t: Array, y: FleetState):
+    """What `min_distance` needs: the errors and each follower's least clearance."""
+    record = loop.record(t, y)
+    rows = np.array(loop.followers)
+    return record.e1, record.e2, least_clearance(record)[rows]
 
 
 class RunStatus(NamedTuple):
@@ -103,11 +110,15 @@ class Rollout:
         reach: Reach,
         options: GradientOptions | None,
         full_trace: bool = False,
+        clearance: bool = False,
     ):
         """`options` None: the scenario's own solver settings (a forward run, as `simulate`);
-        `full_trace`: record torques and attacks too (an objective of your own)."""
+        `full_trace`: record torques and attacks too (an objective of your own); `clearance`:
+        the followers' least clearances (min_distance)."""
         self.built, self.reach = built, reach
         self.save = errors_torques_attacks if full_trace else errors_only
+        if clearance:
+            self.save = with_clearances
         self.owner = channel_entries(built, reach)
         self.settings = built.settings
         self.horizon = None if options is None else options.horizon
@@ -136,6 +147,10 @@ class Rollout:
 
     def _trace(self, pieces) -> Trace:
         fields = [jnp.concatenate(p) for p in zip(*pieces, strict=True)]
+        if self.save is with_clearances:
+            empty = jnp.zeros((len(self.ts), 0))
+            return Trace(jnp.asarray(self.ts), fields[0], fields[1], empty, empty,
+                         clearance=fields[2])  # fmt: skip
         if len(fields) == 2:  # errors_only: no torques or attacks recorded
             fields += [jnp.zeros((len(self.ts), 0)), jnp.zeros((len(self.ts), 0))]
         return Trace(jnp.asarray(self.ts), *fields)

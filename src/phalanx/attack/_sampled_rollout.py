@@ -41,7 +41,7 @@ from ..sim import Events, Record, integrate_sampled, run_event_table, substeps
 from ..sim import event as step_event
 from ..sim import initial_state as step_initial_state
 from ..sim._closed_loop import restarted_controllers
-from ._objective import Trace
+from ._objective import Trace, least_clearance
 from ._reach import Reach
 from ._rollout import GradientOptions, RunStatus, attacked_start, channel_entries, with_signals
 
@@ -87,28 +87,35 @@ def with_held(loop, values: Array):
                        NetworkAttacks(entries, loop.attacks.n_followers))  # fmt: skip
 
 
-def _saved(full: bool, detected: bool = False) -> Callable[[Record], tuple]:
-    """What a run keeps of each output: the errors, the torques and attacks too (`full`), and
-    the detector's statistic last when one runs (a stealthy attack's constraint)."""
+def _saved(full: bool, detected: bool = False, clearance: bool = False,
+           rows: tuple[int, ...] = ()) -> Callable[[Record], tuple]:  # fmt: skip
+    """What a run keeps of each output: the errors, the torques and attacks too (`full`), the
+    detector's statistic when one runs (a stealthy attack's constraint), and last the
+    followers' least clearances (`clearance`, of the robots `rows`: min_distance)."""
 
     def save(r: Record) -> tuple:
         kept: tuple[Array, ...] = (r.e1, r.e2, r.tau, r.attack) if full else (r.e1, r.e2)
         if detected:
             assert r.detection is not None  # the scenario's hardware has a detector
             kept += (r.detection.statistic,)
+        if clearance:
+            kept += (least_clearance(r)[np.array(rows)],)
         return kept
 
     return save
 
 
-def trace_of(ts: np.ndarray, saved: tuple, detected: bool = False) -> Trace:
+def trace_of(ts: np.ndarray, saved: tuple, detected: bool = False,
+             clearance: bool = False) -> Trace:  # fmt: skip
     """The objective's Trace; its times a numpy array (the objectives select their window with
     numpy, also inside the compiled gradient)."""
+    gap = saved[-1] if clearance else None
+    saved = saved[:-1] if clearance else saved
     fields = list(saved[:-1] if detected else saved)
     if len(fields) == 2:  # errors only: no torques or attacks recorded
         fields += [jnp.zeros((len(ts), 0)), jnp.zeros((len(ts), 0))]
     e1, e2, tau, attack = fields
-    return Trace(ts, e1, e2, tau, attack, saved[-1] if detected else None)  # type: ignore[arg-type]
+    return Trace(ts, e1, e2, tau, attack, saved[-1] if detected else None, gap)  # type: ignore[arg-type]
 
 
 class SampledRollout:
@@ -121,9 +128,12 @@ class SampledRollout:
         reach: Reach,
         options: GradientOptions | None,
         full_trace: bool = False,
+        clearance: bool = False,
     ):
         assert built.hardware is not None and built.sampled is not None
         self.built, self.reach, self.full_trace = built, reach, full_trace
+        self.clearance = clearance
+        self.rows = tuple(built.loop.followers)
         self.detected = built.hardware.detection is not None
         self.owner = channel_entries(built, reach)
         self.options = GradientOptions() if options is None else options
@@ -142,8 +152,9 @@ class SampledRollout:
         loop = self.loop_with(signals)
         run = integrate_sampled(loop, b.hardware, attacked_start(b, loop), b.t_final,
                                 b.sample_rate, b.sampled, b.guards)  # fmt: skip
-        saved = _saved(self.full_trace, self.detected)(run.record)
-        trace = trace_of(np.asarray(run.ts), tuple(jnp.asarray(a) for a in saved), self.detected)
+        saved = _saved(self.full_trace, self.detected, self.clearance, self.rows)(run.record)
+        trace = trace_of(np.asarray(run.ts), tuple(jnp.asarray(a) for a in saved), self.detected,
+                         self.clearance)  # fmt: skip
         broke = run.failure is not None
         t_end = run.failure.time if run.failure is not None else b.t_final
         status = RunStatus(
@@ -191,12 +202,12 @@ class SampledRollout:
             b.loop, b.hardware, b.y0, b.initial_velocities, jnp.asarray(z), plan.rows,
             jnp.asarray(plan.outputs), tuple(self.owner), make_signals, objective,
             _Times(self.ts), b.guards, b.sampled.stepping, plan.n_sub, plan.checkpointed,
-            plan.truncated, self.full_trace, self.detected,
+            plan.truncated, self.full_trace, self.detected, self.clearance, self.rows,
         )  # fmt: skip
         t_end = jnp.where(failed, failed_at, b.t_final)
         status = RunStatus(jnp.asarray([True]), failed[None], t_end[None],
                            jnp.asarray([plan.n_events * plan.n_sub]))  # fmt: skip
-        return value, grad, status, trace_of(self.ts, saved, self.detected)
+        return value, grad, status, trace_of(self.ts, saved, self.detected, self.clearance)
 
 
 def _span_rows(events: Events, n_spans: int, span: int) -> tuple:
@@ -231,7 +242,7 @@ def residual_bytes(rollout: SampledRollout, loop, events: Events, n_sub: int) ->
     b = rollout.built
     hw, sampled = b.hardware, b.sampled
     assert hw is not None and sampled is not None
-    save = _saved(rollout.full_trace, rollout.detected)
+    save = _saved(rollout.full_trace, rollout.detected, rollout.clearance, rollout.rows)
     one = _event_fn(loop, hw, b.guards, sampled.stepping, n_sub, save)
     carry = jax.eval_shape(lambda: step_initial_state(loop, hw, b.y0))
     ev = tuple(jax.ShapeDtypeStruct(np.shape(c[0]), jnp.asarray(c[0]).dtype)
@@ -249,8 +260,8 @@ def residual_bytes(rollout: SampledRollout, loop, events: Events, n_sub: int) ->
 @eqx.filter_jit
 def _value_and_grad(loop, hw, y0, velocities, z, rows, outputs, owner, make_signals, objective,
                     times, guards, stepping, n_sub, checkpointed, truncated, full,
-                    detected):  # fmt: skip
-    save = _saved(full, detected)
+                    detected, clearance, robots):  # fmt: skip
+    save = _saved(full, detected, clearance, robots)
 
     def run(z):
         signals = make_signals(z)

@@ -446,6 +446,8 @@ def synthesize_attack(
     - `objective`: "rms_e1" (fleet mean of per-follower RMS e1), "rms_e2", "ise_e1", "ise_e2",
       "max_e1"/"max_e2" (a smooth max: power mean with p = objective_options["power"], 16),
       "exit_time" (the first time |e1| leaves objective_options["band"], 0.05 m; minimised),
+      "min_distance" (a crash: the least clearance to any robot or obstacle, a soft minimum of
+      width objective_options["softness"], 0.005 m; minimised; docs/safety.md),
       or fn(trace) -> scalar of your own (maximised; a `phalanx.attack` Trace), over
       `objective_window` ("10:80" or (10, 80); default the analysis window, t >= 10 s) for one
       `follower` (a robot id) or the fleet.

@@ -50,8 +50,9 @@ def attack(
     objective: Annotated[
         str,
         typer.Option(
-            help="rms_e1, rms_e2, ise_e1, ise_e2, max_e1, max_e2 (smooth max) or "
-            "exit_time (when |e1| first leaves --band-e1, in [s]; minimised)."
+            help="rms_e1, rms_e2, ise_e1, ise_e2, max_e1, max_e2 (smooth max), "
+            "exit_time (when |e1| first leaves --band-e1, in [s]; minimised) or min_distance "
+            "(a crash: the least clearance to a robot or an obstacle, in [m]; minimised)."
         ),
     ] = "rms_e1",
     budget: Annotated[

@@ -31,6 +31,7 @@ from PIL import Image
 from .._errors import AnimationError
 from .._progress import Progress, run_bar
 from ._atomic import OutputError, atomic_file, atomic_path, reason
+from ._obstacle_art import draw_obstacles
 from ._results import attacked_links
 
 MARGIN = 0.08  # of the larger extent, around every pose: room for bodies and id labels
@@ -131,6 +132,7 @@ class Scene:
             Polygon(triangle(0, 0, 0, 1), fc=c, ec="k", label=f"robot {r}")
             for r, c in zip(self.ids, colors, strict=True)
         ]
+        draw_obstacles(ax, ds, label=False)
         ax.legend(handles=handles, fontsize="x-small", loc="lower right")
 
     def _artists(self, labels: bool) -> None:

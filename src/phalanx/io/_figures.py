@@ -44,6 +44,7 @@ from matplotlib.lines import Line2D
 from matplotlib.typing import LineStyleType, RcKeyType
 
 from .._errors import PlotError
+from ._obstacle_art import draw_contacts, draw_obstacles
 
 __all__ = [
     "FigureOptions",
@@ -516,6 +517,8 @@ def _draw_trajectories(ax: Axes, ds: xr.Dataset, snapshot_every: float) -> None:
         ax.add_collection(
             PolyCollection(tri_verts, facecolors=tri_colors, edgecolors="k", lw=0.5, zorder=3)
         )
+    draw_obstacles(ax, ds)
+    draw_contacts(ax, ds)
     ax.set_aspect("equal", adjustable="datalim")
     ax.autoscale_view()
     ax.set_xlabel("x [m]")

@@ -123,6 +123,13 @@ def to_dataset(built: BuiltScenario, traj: Trajectory) -> xr.Dataset:
         values = per_robot(values) if var.followers_only else values
         var_attrs = {"long_name": var.long_name, "units": var.units}
         data[var.name] = (("time", *var.dims), values, var_attrs)
+    if "nearest_robot" in data:  # an internal index, shown as the robot's id
+        dims, index, var_attrs = data["nearest_robot"]
+        ids = np.asarray(built.robot_ids, np.float64)
+        data["nearest_robot"] = (dims, ids[np.asarray(index, int)], var_attrs)
+    if loop.safety is not None:
+        data["radius"] = (("robot",), np.asarray(loop.safety.radius),
+                          {"long_name": "body radius (a disc)", "units": "m"})  # fmt: skip
     leader = np.full(n, -1)
     leader[fol] = [built.robot_ids[k] for k in loop.leaders]
     offset = np.full(n, np.nan)

@@ -84,6 +84,7 @@ class Network(eqx.Module):
     replay: Windows
     in_flight: int = eqx.field(static=True)  # ring buffer slots P
     kept: int = eqx.field(static=True)  # history slots H (replay)
+    reach: Array | None = None  # (F,) [m] the link's range: a packet sent farther is lost
 
     def initial_state(self, first: Array) -> LinkState:
         """Every receiver holds `first` (F, 3), the packet of t = 0."""
@@ -108,10 +109,18 @@ class Network(eqx.Module):
         )
 
     def send(
-        self, s: LinkState, t: Array, due: Array, clean: Array, attack: Array, key: Array
+        self,
+        s: LinkState,
+        t: Array,
+        due: Array,
+        clean: Array,
+        attack: Array,
+        key: Array,
+        distance: Array | None = None,
     ) -> LinkState:
         """The packets broadcast at t on the links `due` (F,) (their message period is up):
-        the clean data (F, 3) plus the false data `attack` (F, 3), or a replayed packet."""
+        the clean data (F, 3) plus the false data `attack` (F, 3), or a replayed packet; a
+        link whose ends are `distance` (F,) apart beyond its `reach` loses its packet."""
         n = clean.shape[0]
         links = jnp.arange(n)
         slot_h = s.n_sent % self.kept
@@ -129,6 +138,8 @@ class Network(eqx.Module):
         bad = jnp.where(due, bad, s.bad)
         lost = u_loss < jnp.where(bad, self.loss_bad, self.loss_good)
         lost = lost | self.dos.active(t, n)[0]
+        if self.reach is not None and distance is not None:
+            lost = lost | (distance > self.reach)
         slot = s.n_sent % self.in_flight
         put = lambda buf, new: buf.at[slot, links].set(  # noqa: E731
             jnp.where(due.reshape(-1, *([1] * (new.ndim - 1))), new, buf[slot, links])

@@ -35,6 +35,7 @@ from ..sim._simulate import Guards, SolverSettings, segment_splits
 from ._hardware_build import actuators_of, hardware_of
 from ._kinds import SignalTable
 from ._load import resolve
+from ._safety import safety_of
 from ._schema import RobotParamsSpec, Scenario
 
 _T = TypeVar("_T")
@@ -248,20 +249,20 @@ def _build(scn: Scenario) -> BuiltScenario:
     fleet = _fleet(scn)
     robots = [scn.robots[k] for k in fleet.followers]
     plants = _plant_groups(scn, robots)
+    offsets = [_edge_value(scn, fleet.ids[k], "sensor_offset") for k in fleet.followers]
     loop = ClosedLoop(
         root=fleet.root,
         followers=fleet.followers,
         leaders=fleet.leaders,
         plants=plants,
-        sensor_offset=_f64(
-            [_edge_value(scn, fleet.ids[k], "sensor_offset") for k in fleet.followers]
-        ),
+        sensor_offset=_f64(offsets),
         reference=_reference(scn, fleet),
         leader_motion=_leader_motion(scn),
         attacks=_attacks(scn, fleet),
         disturbances=_disturbances(scn, fleet, plants),
         controllers=_controller_groups(scn, robots),
         actuators=actuators_of(scn, [fleet.ids[k] for k in fleet.followers]),
+        safety=safety_of(scn, fleet.ids, fleet.followers, fleet.parent, offsets),
     )
     velocities = _f64([r.velocity for r in robots])
     y0 = initial_fleet_state(

@@ -16,6 +16,7 @@ from ._types import (
     Finite,
     Instant,
     Latency,
+    Length,
     NonNegative,
     Probability,
     Rate,
@@ -133,6 +134,7 @@ class LinkOptions(Strict):
     jitter: Latency | None = None
     loss: LossSpec | None = None
     message_rate: Rate | None = None
+    range: Length | None = None  # [m] a packet sent while the robots are farther apart is lost
 
     @model_validator(mode="before")
     @classmethod

@@ -120,7 +120,10 @@ def _network(scn: Scenario, follower_ids: list[int], parent: dict[int, int]) -> 
     p_bad, p_good, loss_good, loss_bad = (list(c) for c in zip(*chains, strict=True))
     replay = _windows(scn, "replay", slot, parent)
     dos = _windows(scn, "dos", slot, parent)
-    if not packet_attacks and max(every) == 1 and not np.any([delay, jitter, p_bad, loss_good]):
+    reach = [np.inf if o.range is None else o.range for o in opts]
+    ranged = bool(np.any(np.isfinite(reach)))
+    if (not packet_attacks and max(every) == 1 and not ranged
+            and not np.any([delay, jitter, p_bad, loss_good])):  # fmt: skip
         return None  # every packet at once, none lost: the program of no network, bit for bit
     packet = 1.0 / rate * min(every)
     in_flight = int(np.ceil(max(d + j for d, j in zip(delay, jitter, strict=True)) / packet)) + 2
@@ -138,6 +141,7 @@ def _network(scn: Scenario, follower_ids: list[int], parent: dict[int, int]) -> 
         replay=replay,
         in_flight=_bucket(in_flight),
         kept=_bucket(kept),
+        reach=_f64(reach) if ranged else None,
     )
 
 

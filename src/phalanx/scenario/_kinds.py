@@ -145,6 +145,32 @@ class DetectorTable(KindTable):
         return self
 
 
+class SafetyTable(KindTable):
+    """The safety filter between the followers' controllers and their bodies
+    (phalanx.register_safety_filter, docs/safety.md): the kind's own options plus which
+    followers it filters, where its point ahead is and the leader's sensing range."""
+
+    registry: ClassVar[_registry.Registry | None] = _registry.safety_filters
+    robots: Annotated[
+        list[Annotated[int, Field(ge=0, le=2**31 - 1)]] | None,
+        Field(description="the followers it filters (default: every follower)"),
+    ] = None
+    look_ahead: Annotated[
+        within(1e-6, 1e6, "m", Positive) | None,  # type: ignore[valid-type]
+        Field(
+            description="distance of the barrier's point ahead of the axle (default: the "
+            "follower's sensor offset d_j)"
+        ),
+    ] = None
+    sensing_range: Annotated[
+        within(1e-6, 1e6, "m", Positive) | None,  # type: ignore[valid-type]
+        Field(
+            description="keep the leader within this distance of the sensor (default: no "
+            "such barrier)"
+        ),
+    ] = None
+
+
 def kind_model(table_cls: type) -> bool:
     """Whether `table_cls` is one of the abstract tables (its members are the registered kinds)."""
     return isinstance(table_cls, type) and "registry" in table_cls.__dict__

@@ -35,10 +35,11 @@ from ._hardware import (
     ReplayAttackSpec,
     SensorsSpec,
 )
-from ._kinds import ControllerTable, DetectorTable, PlantTable, SignalTable
+from ._kinds import ControllerTable, DetectorTable, PlantTable, SafetyTable, SignalTable
 from ._plants import KinematicPlantSpec, TorquePlantSpec
 from ._plausible import meaningless
 from ._problems import ScenarioConsistencyError, problems_from
+from ._safety import ObstacleSpec, safety_problems
 from ._types import (
     AbsoluteTolerance,
     Angle,
@@ -269,6 +270,7 @@ class RobotSpec(Strict):
     actuators: dict[str, Any] = Field(default_factory=dict)
     # [s] this follower's sampling instants lag the control period's start by this much
     control_offset: Latency | None = None
+    radius: Length | None = None  # [m] the body as a disc (default: the half track width R)
 
 
 # ---------------------------------------------------------------------------- leader motion
@@ -493,6 +495,9 @@ class Scenario(Strict):
     fleet: FleetSpec | None = None  # robots as processes (`phalanx fleet`, docs/fleet.md)
     # every follower's on-board attack detector (docs/detection.md); None: no detection
     detector: SerializeAsAny[DetectorTable] | None = None
+    obstacles: list[ObstacleSpec] = Field(default_factory=list)  # docs/safety.md
+    # the safety filter between the followers' controllers and their bodies; None: none
+    safety: SerializeAsAny[SafetyTable] | None = None
     _source: str = pydantic.PrivateAttr(default="<scenario>")  # the file it was read from
 
     def __eq__(self, other: object) -> bool:
@@ -539,6 +544,7 @@ class Scenario(Strict):
             *self._hardware_problems(parent),
             *self._fleet_problems(),
             *self._detector_problems(),
+            *safety_problems(self, parent),
             *meaningless(self),
         ]
         if problems:

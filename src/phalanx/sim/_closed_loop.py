@@ -33,6 +33,15 @@ from ..plants._base import Plant
 from ..robots._dynamics import RobotParams
 from ..robots._kinematics import unicycle_rates
 from ..robots._leader import VelocityProfile
+from ..safety._setup import (
+    FilterRecord,
+    Safety,
+    SafetyRecord,
+    filter_torques,
+    safety_record,
+    scene_of,
+)
+from ..safety._setup import derivative as time_derivative
 
 
 class FleetState(eqx.Module):
@@ -68,6 +77,8 @@ class Record(NamedTuple):
     link: LinkRecord | None = None  # the network's side of each follower's link; None: none
     detection: DetectionRecord | None = None  # each follower's residual, statistic and alarm
     # at its last sample (detect/); None: no [detector]
+    safety: SafetyRecord | None = None  # clearances and the safety filter's record (safety/);
+    # None: no obstacles, radii or filter
 
 
 class LinkRecord(NamedTuple):
@@ -98,14 +109,16 @@ class Snapshot(NamedTuple):
 def record_of(loop: ClosedLoop, t: Array, truth: Snapshot, signals: ControllerSignals,
               tau: Array, received: Array, motors: Array | None, attack: Array | None = None,
               measured: Array | None = None, link: LinkRecord | None = None,
-              detection: DetectionRecord | None = None) -> Record:  # fmt: skip
+              detection: DetectionRecord | None = None,
+              filtered: FilterRecord | None = None) -> Record:  # fmt: skip
     """The recorded sample at `t`, the one place every engine builds it: the true poses,
     geometry and errors of `truth`, the controllers' `signals`, the torque command `tau`, with
     actuators the torque that reaches the wheels (the `motors`' state), and what the
     controllers used as `received` with the false data in it, `attack` (None: the false data
     of `truth`, sent and received at t). A sampled loop adds what its sensors `measured` and
-    its network's `link` and its detectors' `detection` (NaN torques on a velocity plant:
-    none acts)."""
+    its network's `link` and its detectors' `detection`; with obstacles or a safety filter,
+    the clearances and what the filter did, `filtered` (NaN torques on a velocity plant: none
+    acts)."""
     tau_d = loop.disturbances(t)
     applied = None if loop.actuators is None else loop.applied_torque(tau, motors)
     torque_input = loop.torque_input()
@@ -115,6 +128,7 @@ def record_of(loop: ClosedLoop, t: Array, truth: Snapshot, signals: ControllerSi
         if applied is not None:
             applied = jnp.where(torque_input[:, None], applied, jnp.nan)
     geom, m = truth.geometry, truth.measurement
+    safety = None if loop.safety is None else safety_record(loop.safety, t, truth.poses, filtered)
     return Record(
         pose=truth.poses,
         velocity=truth.velocities,
@@ -134,6 +148,7 @@ def record_of(loop: ClosedLoop, t: Array, truth: Snapshot, signals: ControllerSi
         measured=measured,
         link=link,
         detection=detection,
+        safety=safety,
     )
 
 
@@ -170,6 +185,7 @@ class ClosedLoop(eqx.Module):
     disturbances: Disturbances
     controllers: tuple[ControllerGroup, ...]  # together they cover every follower slot once
     actuators: Actuators | None = None  # motor limits and lag; None: the torque as commanded
+    safety: Safety | None = None  # radii, obstacles and the safety filter; None: none
 
     @property
     def n_robots(self) -> int:
@@ -183,6 +199,8 @@ class ClosedLoop(eqx.Module):
             self.disturbances.discontinuities(),
             self.reference.discontinuities(),
         ]
+        if self.safety is not None and self.safety.obstacles is not None:
+            parts.append(self.safety.obstacles.discontinuities())
         return np.unique(np.concatenate(parts))
 
     def leader_rows(self) -> np.ndarray:
@@ -379,16 +397,29 @@ class ClosedLoop(eqx.Module):
     def motor_rates(self, tau: Array, motors: Array | None) -> Array | None:
         return None if self.actuators is None else self.actuators.motor_rates(tau, motors)
 
+    def safe_torques(self, t: Array, snap: Snapshot,
+                     tau: Array) -> tuple[Array, FilterRecord | None]:  # fmt: skip
+        """The controllers' torques `tau` through the safety filter (safety/), which sees the
+        fleet of `snap`; and the filter's record (None: no filter)."""
+        if self.safety is None or self.safety.filter is None:
+            return tau, None
+        scene = scene_of(self.safety, t, snap.poses, snap.velocities, self.true_params(),
+                         np.array(self.followers), np.array(self.leaders), self.root,
+                         time_derivative(self.leader_motion, t))  # fmt: skip
+        return filter_torques(self.safety, scene, tau)
+
     def evaluate(self, t: Array, y: FleetState) -> _Evaluation:
         snap = self.measure(t, y)
         tau, ctrl_dot, sig = self.control(y, snap.measurement, snap.received)
+        tau, filtered = self.safe_torques(t, snap, tau)
         derivative = FleetState(
             leader_pose=unicycle_rates(y.leader_pose, snap.leader_velocity),  # eq. (2), prescribed
             plants=self.plant_rates(y, self.applied_torque(tau, y.motors), self.disturbances(t)),
             ctrl=ctrl_dot,
             motors=self.motor_rates(tau, y.motors),
         )
-        return _Evaluation(derivative, record_of(self, t, snap, sig, tau, snap.received, y.motors))
+        record = record_of(self, t, snap, sig, tau, snap.received, y.motors, filtered=filtered)
+        return _Evaluation(derivative, record)
 
     def vector_field(self, t: Array, y: FleetState, args=None) -> FleetState:
         return self.evaluate(t, y).derivative

@@ -14,8 +14,8 @@ group of followers that share a controller kind. Every driver of sampled-data co
 three functions: the compiled `lax.scan` of sim/_sampled.py (every body in JAX), phalanx.env (an
 agent's torque in place of one follower's), and the host loop of sim/_host_loop.py (bodies
 stepped outside JAX: a physics engine). A detector belongs in `control` (it sees what the
-follower sees); a safety filter between `control` and `advance`. docs/plugins.md has a worked
-example of a stepped plant.
+follower sees); the safety filter (safety/) ends `control`: the commands held are filtered.
+docs/plugins.md has a worked example of a stepped plant.
 
 Conventions: `carry` is a StepState; an `event` is the tuple (t, dt, due (F,), broadcast,
 period, number) of one row of the event table (sim/_sampled.event_table); F is the number of
@@ -48,6 +48,7 @@ from ..detect._onboard import (
 from ..hardware._sensors import Sensors
 from ..network._channel import LinkState, Network
 from ..robots._kinematics import unicycle_rates
+from ..safety._setup import FilterRecord, unfiltered_record
 from ._closed_loop import ClosedLoop, FleetState, LinkRecord, Record, Snapshot, record_of
 from ._driver import Failure
 from ._simulate import ChunkOutput, Guards, diagnose, violations_of
@@ -121,6 +122,7 @@ class StepState(NamedTuple):
     y_failed: FleetState  # the state there
     detection: DetectionState | None = None  # each follower's residual filter and detector
     detected: DetectionRecord | None = None  # ... and what they gave at its last sample
+    filtered: FilterRecord | None = None  # what the safety filter did at its last sample
 
 
 class Used(NamedTuple):
@@ -191,8 +193,10 @@ def sense(loop: ClosedLoop, hw: Hardware, guards: Guards, carry: StepState, ev):
     if hw.network is not None:
         assert net is not None and m.oracle is not None  # a network carries a link state
         due = broadcast & (period % hw.network.every == 0)
+        ends = snap.poses[np.array(loop.followers), :2] - snap.poses[np.array(loop.leaders), :2]
         net = hw.network.send(net, t, due, m.oracle.transmitted, snap.attack,
-                              jax.random.fold_in(key, 1))  # fmt: skip
+                              jax.random.fold_in(key, 1),
+                              jnp.sqrt(jnp.sum(ends * ends, -1)))  # fmt: skip
         net = hw.network.receive(net, t)
         received, attack = net.held, net.held_false
         sent = net.held_stamp
@@ -253,6 +257,11 @@ def control(loop: ClosedLoop, hw: Hardware, stepping: Stepping, carry: StepState
                                              sensed.received)  # fmt: skip
     if action is not None:
         tau_new = rows_where(action[0], action[1], tau_new)
+    # the safety filter between the commands and the bodies, seeing the fleet at t
+    tau_new, filtered_new = loop.safe_torques(t, sensed.truth, tau_new)
+    filtered = carry.filtered
+    if filtered_new is not None:
+        filtered = rows_where(due, filtered_new, filtered)
     ctrl = tuple(
         rows_where(due[np.array(g.slots)], new, old)
         for g, new, old in zip(loop.controllers, ctrl_new, y.ctrl, strict=True)
@@ -273,10 +282,10 @@ def control(loop: ClosedLoop, hw: Hardware, stepping: Stepping, carry: StepState
         detection = rows_where(due, new_state, detection)
         detected = rows_where(due, new_record, detected)
     record = record_of(loop, t, sensed.truth, signals, tau, used.received, y.motors, used.attack,
-                       measured, link, detected)  # fmt: skip
+                       measured, link, detected, filtered)  # fmt: skip
     y = FleetState(y.leader_pose, y.plants, ctrl, y.motors)
     carry = carry._replace(y=y, tau=tau, signals=signals, used=used, detection=detection,
-                           detected=detected)  # fmt: skip
+                           detected=detected, filtered=filtered)  # fmt: skip
     return carry, record
 
 
@@ -550,6 +559,9 @@ def initial_state(loop: ClosedLoop, hw: Hardware, y0: FleetState) -> StepState:
     detection = detected = None
     if hw.detection is not None:
         detection, detected = initial_detection(hw.detection, n_f)
+    filtered = None
+    if loop.safety is not None and loop.safety.filter is not None:
+        filtered = unfiltered_record(jnp.zeros((n_f, 2)))
     return StepState(
         y=y0,
         tau=jnp.zeros((n_f, 2)),
@@ -563,6 +575,7 @@ def initial_state(loop: ClosedLoop, hw: Hardware, y0: FleetState) -> StepState:
         y_failed=y0,
         detection=detection,
         detected=detected,
+        filtered=filtered,
     )
 
 

@@ -1,0 +1,102 @@
+"""Safety metrics: pure functions of a result Dataset with clearances (a run with obstacles,
+radii or a safety filter; docs/safety.md). Over the whole run: a collision lasts anywhere."""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+import pandas as pd
+import xarray as xr
+
+from .._errors import ResultError
+
+SAFETY_COLUMNS = {
+    "min_distance": "m",  # the least clearance (gap minus radii) to any robot or obstacle
+    "collisions": "1",  # contacts begun (clearance falling below 0)
+    "time_unsafe": "s",  # time in contact
+    "filter_effort": "N m",  # time mean of |tau - tau_nominal| (NaN: no filter)
+}
+
+
+class Collision(NamedTuple):
+    """One contact: robot `robot` touched `other` (a robot id, or "obstacle k") from `start`
+    to `end` [s] (end: the last sample in contact), at worst `depth` [m] deep."""
+
+    robot: int
+    other: str
+    start: float
+    end: float
+    depth: float
+
+
+def _require(ds: xr.Dataset) -> None:
+    if "clearance_robots" not in ds.data_vars:
+        raise ResultError(
+            "this result has no clearances: a run records them when its scenario has "
+            "[[obstacles]], a robot radius or [safety] (docs/safety.md)"
+        )
+
+
+def clearance(ds: xr.Dataset) -> xr.DataArray:
+    """(time, robot) the least of the gaps to the nearest robot and the nearest obstacle [m]."""
+    _require(ds)
+    gap = ds.clearance_robots
+    if "clearance_obstacles" in ds.data_vars:
+        gap = np.fmin(gap, ds.clearance_obstacles)
+    return gap
+
+
+def _spans(flags: np.ndarray) -> list[tuple[int, int]]:
+    """(first, last) sample index of each run of True."""
+    padded = np.concatenate([[False], flags, [False]])
+    edges = np.flatnonzero(np.diff(padded.astype(int)))
+    return [(int(a), int(b) - 1) for a, b in zip(edges[::2], edges[1::2], strict=True)]
+
+
+def collisions(ds: xr.Dataset) -> list[Collision]:
+    """Every contact of the run, robot by robot and in time order (a robot-robot contact is
+    listed for both robots)."""
+    _require(ds)
+    t = ds.time.values
+    out: list[Collision] = []
+    for rid in ds.robot.values:
+        parts = [("robot", ds.clearance_robots.sel(robot=rid).values,
+                  ds.nearest_robot.sel(robot=rid).values)]  # fmt: skip
+        if "clearance_obstacles" in ds.data_vars:
+            parts.append(("obstacle", ds.clearance_obstacles.sel(robot=rid).values,
+                          ds.nearest_obstacle.sel(robot=rid).values))  # fmt: skip
+        for what, gap, nearest in parts:
+            for a, b in _spans(np.nan_to_num(gap, nan=np.inf) < 0.0):
+                k = a + int(np.argmin(gap[a : b + 1]))
+                other = f"{int(nearest[k])}" if what == "robot" else f"obstacle {int(nearest[k])}"
+                out.append(Collision(int(rid), other, float(t[a]), float(t[b]), float(-gap[k])))
+    return sorted(out, key=lambda c: (c.robot, c.start))
+
+
+def safety_metrics(ds: xr.Dataset) -> pd.DataFrame:
+    """Per robot over the whole run: min_distance, collisions, time_unsafe, filter_effort
+    (SAFETY_COLUMNS; docs/results.md). `df.attrs["units"]` per column."""
+    gap = clearance(ds)
+    t = ds.time.values
+    dt = np.diff(t, append=t[-1]) if t.size > 1 else np.zeros_like(t)
+    events = collisions(ds)
+    rows = {}
+    for rid in ds.robot.values:
+        g = gap.sel(robot=rid).values
+        unsafe = np.nan_to_num(g, nan=np.inf) < 0.0
+        effort = np.nan
+        if "filter_effort" in ds.data_vars:
+            e = ds.filter_effort.sel(robot=rid).values
+            effort = float(np.nanmean(e)) if np.any(np.isfinite(e)) else np.nan
+        finite = g[np.isfinite(g)]
+        rows[int(rid)] = {
+            "min_distance": float(finite.min()) if finite.size else np.inf,
+            "collisions": sum(1 for c in events if c.robot == rid),
+            "time_unsafe": float(np.sum(dt[unsafe])),
+            "filter_effort": effort,
+        }
+    df = pd.DataFrame.from_dict(rows, orient="index")[list(SAFETY_COLUMNS)]
+    df.index.name = "robot"
+    df.attrs["units"] = dict(SAFETY_COLUMNS)
+    return df
