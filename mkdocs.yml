@@ -22,6 +22,7 @@ nav:
   - Hardening the secure controller: hardening.md
   - Worst-case attacks: attacks.md
   - Attack detection on board: detection.md
+  - Safe formations: safety.md
   - Robots as they are built: hardware.md
   - Robots as processes on a network (fleet): fleet.md
   - The robot as a MuJoCo body (draft): mujoco.md

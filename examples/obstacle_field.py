@@ -1,9 +1,10 @@
 """Write the bundled scenario tree-20-obstacles: tree-20 with every follower started at its
-desired place, among 30 seeded random discs off the leader's path.
+desired place, sampled at 100 Hz for 20 s and unattacked, among 30 seeded random discs off the
+leader's path.
 
     python examples/obstacle_field.py > src/phalanx/scenario/bundled/tree-20-obstacles.toml
 
-The discs have radius U(0.2, 0.5) m and lie uniform over x in [4, 30] m, y in [-12, 20] m
+The discs have radius U(0.2, 0.5) m and lie uniform over x in [4, 30] m, y in [-18, 30] m
 (where the formation drives in 60 s). Each is at least 1 m from every other disc, 2 m from
 every robot's start and 2 m from the root leader's path: the root follows its prescribed
 motion and is not filtered, so a disc on its way would be hit whatever the followers do. The
@@ -21,11 +22,16 @@ import numpy as np
 import phalanx as px
 
 SEED, COUNT = 2026, 30
+RATE = 100.0  # [Hz] sampled-data control: the benchmark's filtered run
+HORIZON = 20.0  # [s] the filtered run diverges at 24.5 s, when the leader turns (findings §10)
 HEADER = """\
 # tree-20 among 30 seeded random obstacles, with the safety filter on every follower: the
-# paper's leader profile and attacks, discs of radius 0.2-0.5 m off the root leader's path,
-# every follower at rest at its desired place at t = 0 (tree-20 starts them 0.5 m off it). Every
-# body is a disc of its half track width R = 0.75 m. Written by `python
+# paper's leader profile, discs of radius 0.2-0.5 m off the root leader's path, every follower
+# at rest at its desired place at t = 0 (tree-20 starts them 0.5 m off it), sampled-data
+# control at 100 Hz, 20 s. No attacks: tree-20 under the paper's attacks at 100 Hz diverges at
+# 5.1 s even without obstacles or a filter; and with the filter this run diverges at 24.5 s,
+# when the leader turns (docs/findings.md §10). Every body is a disc of its half track width
+# R = 0.75 m. Written by `python
 # examples/obstacle_field.py` (numpy seed 2026): edit that, not this file.
 # `phalanx run tree-20-obstacles --set safety=null` drives the same formation without the filter.
 """
@@ -73,7 +79,7 @@ def field(scn, starts: np.ndarray, seed: int = SEED, count: int = COUNT) -> list
     rng = np.random.default_rng(seed)
     discs: list[tuple[float, float, float]] = []
     while len(discs) < count:
-        x, y, r = rng.uniform(4, 30), rng.uniform(-12, 20), rng.uniform(0.2, 0.5)
+        x, y, r = rng.uniform(4, 30), rng.uniform(-18, 30), rng.uniform(0.2, 0.5)
         if np.min(np.hypot(*(starts - [x, y]).T)) < 2.0 + r:
             continue
         if np.min(np.hypot(*(path - [x, y]).T)) < 2.0 + r:
@@ -87,11 +93,17 @@ def field(scn, starts: np.ndarray, seed: int = SEED, count: int = COUNT) -> list
 def main() -> None:
     from importlib.resources import files
 
-    scn = px.load_scenario("tree-20")
+    scn = px.load_scenario("tree-20").replace({"sim.control_rate": RATE, "sim.t_final": HORIZON})
     poses = desired_poses(scn)
     text = files("phalanx.scenario").joinpath("bundled/tree-20.toml").read_text()
     body = text[text.index('name = "tree-20"') :]
     body = body.replace('name = "tree-20"', 'name = "tree-20-obstacles"', 1)
+    body = body.replace(
+        "t_final = 60.0          # [s]",
+        f"t_final = {HORIZON}          # [s]\ncontrol_rate = {RATE}    # [Hz]",
+        1,
+    )
+    body = body[: body.index("[[attacks]]")].rstrip() + "\n"  # no attacks: see HEADER
     lines = body.splitlines()
     for k, line in enumerate(lines):
         if line.startswith("description = "):

@@ -589,3 +589,10 @@ def test_scenario_error_message_is_the_rendered_text():
     err = load_error("paper-sine", ["sim.t_final=0"])
     assert str(err) == err.render()
     assert err.source == "paper-sine"
+
+
+def test_null_removes_a_key():
+    assert parse_override("safety=null") == ("safety", None)
+    data = {"safety": {"kind": "barrier"}, "sim": {"t_final": 1.0}}
+    assert apply_overrides(data, [("safety", None), ("sim.dt", None)]) == {"sim": {"t_final": 1.0}}
+    assert load_scenario("v-through-gap", set=["safety=null"]).safety is None

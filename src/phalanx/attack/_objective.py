@@ -18,8 +18,8 @@ maximises an error, minimises an exit time):
 - `min_distance`: a crash. The least clearance (gap minus radii, docs/safety.md) of the
   follower (or of every follower) to any robot or obstacle over the window, which the attacker
   minimises; relaxed for gradients into the soft minimum -s log mean exp(-c / s) over samples
-  (and followers), s = `softness` [m]. It is at most the hard minimum plus s log(n) and tends to
-  it as s -> 0. The hard minimum is reported next to it.
+  (and followers), s = `softness` [m]: at least the hard minimum, at most s log(n) above it,
+  and tending to it as s -> 0 (`Objective.hard_min_distance` gives the hard one).
 - a function of your own: `objective=fn` (fn(trace) -> scalar, maximised; jax-traceable).
 """
 

@@ -87,26 +87,34 @@ class BarrierFilter(SafetyFilter):
     def __call__(self, scene: Scene, tau_nominal: Array) -> Filtered:
         n_f = tau_nominal.shape[0]
         predicted = _predicted_points(scene, tau_nominal)
-
-        def one(slot_tau, slot):
-            return self._one(scene, predicted, slot, slot_tau)
-
-        out = jax.vmap(one)(tau_nominal, jnp.arange(n_f))
+        g, b, h, valid = jax.vmap(lambda slot: self._rows(scene, predicted, slot))(jnp.arange(n_f))
         keep = jnp.asarray(scene.filtered)
-        tau = jnp.where(keep[:, None], out.tau, tau_nominal)
-        inf = jnp.full(n_f, jnp.inf)
-        return Filtered(
-            tau=tau,
-            barrier=jnp.where(keep, out.barrier, inf),
-            active=jnp.where(keep, out.active, 0.0),
-            infeasible=jnp.where(keep, out.infeasible, 0.0),
-        )
+        # each row's slack under the nominal torque, relative to the row's size
+        norm = jnp.sqrt(jnp.sum(g * g, -1) + 1e-300)
+        slack = jnp.where(valid, (jnp.einsum("fkc,fc->fk", g, tau_nominal) - b) / norm, jnp.inf)
+        barrier = jnp.where(keep, jnp.min(jnp.where(valid, h, jnp.inf), axis=-1), jnp.inf)
+        zero = jnp.zeros(n_f)
 
-    def _one(self, scene: Scene, predicted: _Predicted, slot: Array, tau_nom: Array) -> Filtered:
+        def untouched(_):
+            return tau_nominal, zero, zero
+
+        def solved(_):
+            out = jax.vmap(self._solve)(g, b, valid, slack, tau_nominal)
+            tau = jnp.where(keep[:, None], out[0], tau_nominal)
+            return tau, jnp.where(keep, out[1], 0.0), jnp.where(keep, out[2], 0.0)
+
+        # no QP where every filtered follower's torque already satisfies every row: the usual
+        # case, and the nominal torque is the QP's answer there (bit for bit)
+        needed = jnp.any(keep[:, None] & valid & (slack < 0.0))
+        tau, active, infeasible = jax.lax.cond(needed, solved, untouched, None)
+        return Filtered(tau=tau, barrier=barrier, active=active, infeasible=infeasible)
+
+    def _rows(self, scene: Scene, predicted: _Predicted, slot: Array):
+        """One follower's rows (g, b, h, valid), (M, ...): every robot, obstacle, sensing."""
         me_row = jnp.asarray(scene.rows)[slot]
-        params = jax.tree.map(lambda a: a[slot], scene.params)
         a = scene.look_ahead[slot]
-        me = point_ahead(params, scene.poses[me_row], scene.velocities[me_row], a)
+        me = PointAhead(predicted.p[me_row], predicted.p_dot[me_row], predicted.P[slot],
+                        predicted.q[slot])  # fmt: skip
         rows = [self._robot_rows(scene, predicted, me, me_row, a)]
         if scene.obstacles is not None and scene.obstacles.count:
             rows.append(self._obstacle_rows(scene, me, me_row, a))
@@ -115,21 +123,20 @@ class BarrierFilter(SafetyFilter):
         b = jnp.concatenate([r.b for r in rows])
         h = jnp.concatenate([r.h for r in rows])
         valid = jnp.isfinite(h) & jnp.isfinite(b)
-        g, b = jnp.where(valid[:, None], g, 0.0), jnp.where(valid, b, 0.0)
-        # the rows the nominal torque satisfies least (relative to the row's size)
-        norm = jnp.sqrt(jnp.sum(g * g, -1) + 1e-300)
-        slack = jnp.where(valid, (g @ tau_nom - b) / norm, jnp.inf)
+        return jnp.where(valid[:, None], g, 0.0), jnp.where(valid, b, 0.0), h, valid
+
+    def _solve(self, g: Array, b: Array, valid: Array, slack: Array, tau_nom: Array):
+        """One follower's QP over its `rows` least satisfied rows: (tau, active, infeasible)."""
         k = min(self.rows, g.shape[0])
-        _, pick = jax.lax.top_k(-slack, k)
+        pick = _least(slack, k)
         # the QP in u = T tau: |u - u_nom|^2 weighs the common and the differential torque
         w = jnp.sqrt(jnp.asarray(self.turn_preference, tau_nom.dtype))
-        T = jnp.array([[w, w], [1.0, -1.0]]) / jnp.sqrt(2.0)
-        T_inv = jnp.linalg.inv(T)
+        r = 1.0 / jnp.sqrt(2.0)
+        T = r * jnp.array([[w, w], [1.0, -1.0]])
+        T_inv = r * jnp.array([[1.0 / w, 1.0], [1.0 / w, -1.0]])
         sol = solve_planar_qp(T @ tau_nom, g[pick] @ T_inv, b[pick], valid[pick])
-        barrier = jnp.min(jnp.where(valid, h, jnp.inf))
         tau = jnp.where(sol.active > 0, T_inv @ sol.u, tau_nom)  # exactly the nominal if free
-        return Filtered(tau, barrier, sol.active.astype(tau_nom.dtype),
-                        sol.infeasible.astype(tau_nom.dtype))  # fmt: skip
+        return tau, sol.active.astype(tau_nom.dtype), sol.infeasible.astype(tau_nom.dtype)
 
     def _robot_rows(self, scene: Scene, predicted: _Predicted, me: PointAhead, me_row: Array,
                     a: Array) -> Row:  # fmt: skip
@@ -184,6 +191,17 @@ class BarrierFilter(SafetyFilter):
         return Row(row.g, row.b, jnp.where(jnp.isfinite(reach), row.h, jnp.inf))
 
 
+def _least(slack: Array, k: int) -> Array:
+    """The indices of the k least values, by k passes of argmin (on a CPU, cheaper than
+    lax.top_k's sort for a few rows out of some fifty)."""
+    picked = []
+    for _ in range(k):
+        i = jnp.argmin(slack)
+        picked.append(i)
+        slack = jnp.where(jnp.arange(slack.shape[0]) == i, jnp.inf, slack)
+    return jnp.stack(picked)
+
+
 def stay_within_centre(me: PointAhead, predicted: _Predicted, lead: Array, reach: Array,
                        k1, k2) -> Row:  # fmt: skip
     """`stay_within` of the leader's centre (a finite stand-in where there is no range)."""
@@ -203,6 +221,8 @@ class _Predicted(NamedTuple):
     centre: Array
     centre_dot: Array
     centre_ddot: Array
+    P: Array  # (F, 2, 2) each follower's point-ahead acceleration as P tau + q
+    q: Array  # (F, 2)
 
 
 def _predicted_points(scene: Scene, tau_nominal: Array) -> _Predicted:
@@ -213,10 +233,10 @@ def _predicted_points(scene: Scene, tau_nominal: Array) -> _Predicted:
         me = point_ahead(params, pose, velocity, a)
         accel = velocity_derivative(params, velocity, tau, jnp.zeros(2))
         centre = kinematics(pose, velocity, jnp.zeros_like(a), accel)
-        return me.p, me.p_dot, me.acceleration(tau), *centre
+        return (me.p, me.p_dot, me.acceleration(tau), *centre), (me.P, me.q)
 
-    parts = jax.vmap(follower)(scene.params, scene.poses[rows], scene.velocities[rows],
-                               scene.look_ahead, tau_nominal)  # fmt: skip
+    parts, (P, q) = jax.vmap(follower)(scene.params, scene.poses[rows], scene.velocities[rows],
+                                       scene.look_ahead, tau_nominal)  # fmt: skip
     zero = jnp.zeros(())
     root = kinematics(scene.poses[scene.root], scene.velocities[scene.root], zero,
                       scene.root_acceleration)  # fmt: skip
@@ -225,4 +245,4 @@ def _predicted_points(scene: Scene, tau_nominal: Array) -> _Predicted:
         full = jnp.zeros((n, 2)).at[rows].set(value)
         out.append(full.at[scene.root].set(root[k % 3]))
     look = jnp.zeros(n).at[rows].set(scene.look_ahead)
-    return _Predicted(look, *out)
+    return _Predicted(look, *out, P, q)

@@ -105,11 +105,14 @@ def split_path(key: str) -> list[str | int]:
 
 
 def parse_override(text: str) -> tuple[str, object]:
-    """'a.b[2].c=value' -> ('a.b[2].c', value); the value is read as TOML, else as a string."""
+    """'a.b[2].c=value' -> ('a.b[2].c', value); the value is read as TOML, else as a string;
+    `null` removes the key."""
     if "=" not in text:
         raise ValueError(f"--set expects key=value, got {text!r}")
     key, value = (s.strip() for s in text.split("=", 1))
     split_path(key)
+    if value == "null":  # TOML has no null: `--set safety=null` removes the key (its default)
+        return key, None
     try:
         parsed = parse_toml(f"v = {value}")["v"]
     except tomllib.TOMLDecodeError:
@@ -219,7 +222,10 @@ def apply_overrides(data: dict, overrides: list[tuple[str, object]]) -> dict:
                 raise ValueError(f"--set {key}: index [{last}] is out of range")
             node[last] = value
         elif isinstance(node, dict):
-            node[last] = value
+            if value is None:
+                node.pop(last, None)  # null: the key as if never given
+            else:
+                node[last] = value
         else:
             raise ValueError(f"--set {key}: {last!r} is not inside a table")
     return data
