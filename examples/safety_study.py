@@ -14,7 +14,7 @@
    for the secure and the secure-hardened controller. One restart of --iterations from no
    attack: an upper bound on the least clearance an attacker reaches.
 
-Writes OUT/scenarios.csv and OUT/crash.csv and prints both tables as markdown.
+Writes OUT/scenarios.csv and OUT/crash.csv and prints both tables.
 """
 
 from __future__ import annotations
@@ -30,7 +30,8 @@ import phalanx as px
 from phalanx.scenario._load import validate_scenario
 
 ATTACK = [
-    {"transmitter": 0, "field": "v", "signal": {"kind": "sine", "amplitude": 1.0, "frequency": 0.1}},
+    {"transmitter": 0, "field": "v",
+     "signal": {"kind": "sine", "amplitude": 1.0, "frequency": 0.1}},
     {"transmitter": 0, "field": "omega",
      "signal": {"kind": "cosine", "amplitude": 1.0, "frequency": 0.1}},
 ]  # fmt: skip
@@ -126,12 +127,12 @@ def main() -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     table = scenarios()
     table.to_csv(args.out / "scenarios.csv", index=False)
-    print(table.to_markdown(index=False, floatfmt=".3g"))
+    print(table.to_string(index=False, float_format=lambda x: f"{x:.3g}"))
     if not args.skip_crash:
         budgets = [float(b) for b in args.budgets.split(",")]
         table = crash(budgets, args.iterations)
         table.to_csv(args.out / "crash.csv", index=False)
-        print(table.to_markdown(index=False, floatfmt=".3g"))
+        print(table.to_string(index=False, float_format=lambda x: f"{x:.3g}"))
 
 
 if __name__ == "__main__":

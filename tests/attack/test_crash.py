@@ -14,7 +14,7 @@ import phalanx as px
 from phalanx.attack._objective import Trace, make_objective, trace_of_dataset
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "safety"))
-from test_filter import scenario  # noqa: E402
+from test_filter import scenario
 
 
 def _trace(clearance):

@@ -245,4 +245,5 @@ def _predicted_points(scene: Scene, tau_nominal: Array) -> _Predicted:
         full = jnp.zeros((n, 2)).at[rows].set(value)
         out.append(full.at[scene.root].set(root[k % 3]))
     look = jnp.zeros(n).at[rows].set(scene.look_ahead)
-    return _Predicted(look, *out, P, q)
+    p, p_dot, p_ddot, centre, centre_dot, centre_ddot = out
+    return _Predicted(look, p, p_dot, p_ddot, centre, centre_dot, centre_ddot, P, q)
