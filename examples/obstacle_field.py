@@ -23,13 +23,13 @@ import phalanx as px
 
 SEED, COUNT = 2026, 30
 RATE = 100.0  # [Hz] sampled-data control: the benchmark's filtered run
-HORIZON = 20.0  # [s] the filtered run diverges at 24.5 s, when the leader turns (findings §10)
+HORIZON = 20.0  # [s] the filtered run diverges at 24.8 s, as the leader turns (findings §10)
 HEADER = """\
 # tree-20 among 30 seeded random obstacles, with the safety filter on every follower: the
 # paper's leader profile, discs of radius 0.2-0.5 m off the root leader's path, every follower
 # at rest at its desired place at t = 0 (tree-20 starts them 0.5 m off it), sampled-data
 # control at 100 Hz, 20 s. No attacks: tree-20 under the paper's attacks at 100 Hz diverges at
-# 5.1 s even without obstacles or a filter; and with the filter this run diverges at 24.5 s,
+# 5.1 s even without obstacles or a filter; and with the filter this run diverges at 24.8 s,
 # when the leader turns (docs/findings.md §10). Every body is a disc of its half track width
 # R = 0.75 m. Written by `python
 # examples/obstacle_field.py` (numpy seed 2026): edit that, not this file.

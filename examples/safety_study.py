@@ -1,6 +1,6 @@
 """The safety filter's study (docs/safety.md; docs/findings.md section 10).
 
-    python examples/safety_study.py [--out runs/safety] [--skip-crash]
+    python examples/safety_study.py [--out runs/safety] [--skip-crash] [--skip-scenarios]
         [--budgets 0.5,1.0] [--iterations 6]
 
 1. The bundled safe-formation scenarios, filter off and on, without attack and under a
@@ -121,13 +121,15 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--out", type=Path, default=Path("runs/safety"))
     p.add_argument("--skip-crash", action="store_true")
+    p.add_argument("--skip-scenarios", action="store_true")
     p.add_argument("--budgets", default="0.5,1.0")
     p.add_argument("--iterations", type=int, default=6)
     args = p.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
-    table = scenarios()
-    table.to_csv(args.out / "scenarios.csv", index=False)
-    print(table.to_string(index=False, float_format=lambda x: f"{x:.3g}"))
+    if not args.skip_scenarios:
+        table = scenarios()
+        table.to_csv(args.out / "scenarios.csv", index=False)
+        print(table.to_string(index=False, float_format=lambda x: f"{x:.3g}"))
     if not args.skip_crash:
         budgets = [float(b) for b in args.budgets.split(",")]
         table = crash(budgets, args.iterations)

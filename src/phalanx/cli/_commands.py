@@ -139,6 +139,25 @@ RUN_COLUMNS = (
 )
 
 
+def _safety_summary(ds) -> dict | None:
+    """The run's safety in numbers (docs/safety.md), None without clearances."""
+    if "clearance_robots" not in ds.data_vars:
+        return None
+    import math
+
+    import phalanx as px
+
+    df = px.safety_metrics(ds)
+    effort = float(df.filter_effort.mean()) if df.filter_effort.notna().any() else None
+    least = float(df.min_distance.min())
+    return {
+        "contacts": len(px.collisions(ds)),
+        "min_distance": least if math.isfinite(least) else None,
+        "time_unsafe": float(df.time_unsafe.sum()),
+        "filter_effort": effort,
+    }
+
+
 def _figure_options(fmt: str, dpi: int | None, style: str, titles: bool | None):
     """The figure options of --format, --dpi, --style, --titles (bad values: PlotError, exit
     2); titles default to on for the screen style only."""
@@ -311,6 +330,7 @@ def run(
             f"the run is complete in {out}, without figures (`phalanx plot {path}` draws them)",
         )
     table = _metrics(ds, window, shown=tuple(c for c, _, _ in RUN_COLUMNS))
+    safety = _safety_summary(ds)
     solver = {
         "method": ds.attrs["solver"],
         "steps": int(ds.attrs["num_steps"]),
@@ -325,6 +345,7 @@ def run(
             "metrics": _metrics_json(table),
             "solver": solver,
             "hardware": ds.attrs["hardware"],
+            "safety": safety,
             "written": [str(p) for p in written],
         })  # fmt: skip
     else:
@@ -336,6 +357,14 @@ def run(
                       f"({solver['rejected_steps']} rejected)")  # fmt: skip
         if solver["method"].startswith("sampled"):
             console.print(f"hardware: {ds.attrs['hardware']}", highlight=False)
+        if safety is not None:
+            effort = safety["filter_effort"]
+            console.print(
+                f"safety: {safety['contacts']} contacts, least clearance "
+                f"{safety['min_distance']:.4g} m, {safety['time_unsafe']:.4g} s in contact"
+                + ("" if effort is None else f", mean filter effort {effort:.4g} N m"),
+                highlight=False,
+            )
         console.print("wrote: " + ", ".join(str(p) for p in written), highlight=False)
     if failure is not None:
         raise fail(f"{failure}; the samples up to then are in {path}", EXIT_NUMERICAL_FAILURE)

@@ -18,6 +18,7 @@ from typing import NamedTuple
 import numpy as np
 import xarray as xr
 
+from ..io._obstacle_art import obstacles_of
 from ..io._results import attacked_links
 from ._page import decimate, typed
 
@@ -331,7 +332,32 @@ def formation_figure(groups: Sequence[tuple[str, xr.Dataset]]) -> dict:
                                "transition": {"duration": 0}}]},
         ]}],
     }  # fmt: skip
+    shapes = obstacle_shapes(groups[0][1])
+    if shapes:
+        layout["shapes"] = shapes
     return {"data": data, "layout": layout, "frames": frames}
+
+
+def obstacle_shapes(ds: xr.Dataset) -> list[dict]:
+    """The scenario's obstacles as plotly layout shapes (at rest; a moving one dashed)."""
+    out = []
+    for spec in obstacles_of(ds):
+        line = {"color": "#616161", "width": 1, "dash": "dash" if spec.get("motion") else "solid"}
+        base = {"xref": "x", "yref": "y", "line": line, "layer": "below"}
+        if spec.get("kind") == "circle":
+            (cx, cy), r = spec["center"], spec["radius"]
+            out.append({**base, "type": "circle", "x0": cx - r, "y0": cy - r, "x1": cx + r,
+                        "y1": cy + r, "fillcolor": "rgba(158,158,158,0.5)"})  # fmt: skip
+        elif spec.get("kind") in ("polygon", "wall"):
+            pts = spec["points"]
+            path = "M " + " L ".join(f"{x:.6g},{y:.6g}" for x, y in pts)
+            if spec["kind"] == "polygon":
+                out.append({**base, "type": "path", "path": path + " Z",
+                            "fillcolor": "rgba(158,158,158,0.5)"})  # fmt: skip
+            else:
+                out.append({**base, "type": "path", "path": path,
+                            "line": {**line, "width": 4}})  # fmt: skip
+    return out
 
 
 def _moving(trace: dict) -> dict:
