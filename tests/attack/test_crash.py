@@ -3,18 +3,13 @@ that drives two followers closer than any unattacked run does."""
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from tests.safety.test_filter import scenario
 
 import phalanx as px
 from phalanx.attack._objective import Trace, make_objective, trace_of_dataset
-
-sys.path.insert(0, str(Path(__file__).parents[1] / "safety"))
-from test_filter import scenario
 
 
 def _trace(clearance):

@@ -4,8 +4,6 @@ the `phalanx run` summary."""
 from __future__ import annotations
 
 import json
-import sys
-from pathlib import Path
 
 from matplotlib.patches import Circle
 from typer.testing import CliRunner
@@ -14,8 +12,7 @@ import phalanx as px
 from phalanx.cli import app
 from phalanx.reports._figures import formation_figure
 
-sys.path.insert(0, str(Path(__file__).parent))
-from test_filter import SAME_PLACE, scenario  # noqa: E402
+from .test_filter import SAME_PLACE, scenario
 
 
 def test_figures_and_the_report_draw_the_obstacles_and_the_contacts():

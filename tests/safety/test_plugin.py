@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import jax.numpy as jnp
 import numpy as np
 import pydantic
@@ -13,8 +10,7 @@ import pytest
 import phalanx as px
 from phalanx.safety import Filtered
 
-sys.path.insert(0, str(Path(__file__).parent))
-from test_filter import scenario  # noqa: E402
+from .test_filter import scenario
 
 
 class HalfOptions(pydantic.BaseModel):
