@@ -183,8 +183,9 @@ def safety_problems(scn: Scenario, parent: dict[int, int]) -> list[tuple[str, st
                     )
                 )
         for rid in _filtered_ids(scn, parent):
-            robot = next(r for r in scn.robots if r.id == rid)
-            plant = scn.plant_for(robot.id)
+            plant = scn._plant_or_none(rid)  # None: reported by the plant's own checks
+            if plant is None:
+                continue
             kind = _registry.plants.get(plant.kind)
             impl = None if kind is None else kind.implementation
             if impl is not None and (impl.input != "torque" or getattr(impl, "stepping", "rates")
