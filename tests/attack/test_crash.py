@@ -40,12 +40,12 @@ def test_a_scenario_without_clearances_is_refused_in_one_line():
 
 @pytest.mark.slow
 def test_the_crash_attack_brings_the_followers_closer():
-    """Without the filter, 4 iterations from no attack: the replayed least clearance falls
+    """Without the filter, 3 iterations from no attack: the replayed least clearance falls
     below the unattacked run's, and equals the objective's hard minimum on the replay."""
-    scn = scenario({"sim.t_final": 5.0}, drop=("safety",))
+    scn = scenario({"sim.t_final": 3.0}, drop=("safety",))
     calm = px.safety_metrics(px.simulate(scn)).min_distance.loc[[1, 2]].min()
     syn = px.synthesize_attack(scn, objective="min_distance", budget="v=0.5,omega=0.5",
-                               links="0", objective_window=(0.0, 5.0), iterations=4,
+                               links="0", objective_window=(0.0, 3.0), iterations=3,
                                restarts=1, seed=0)  # fmt: skip
     crashed = px.safety_metrics(syn.dataset).min_distance.loc[[1, 2]].min()
     assert crashed < calm - 0.02

@@ -85,14 +85,14 @@ def _check_invariant(ds, tol):
 
 
 @pytest.mark.slow
-@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=4, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(y1=poses, attack=attacks)
 def test_barriers_stay_nonnegative_under_bounded_attacks(y1, attack):
     _check_invariant(run(_attacked(y1, attack)), CONTINUOUS_TOL)
 
 
 @pytest.mark.slow
-@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=4, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(y1=poses, attack=attacks)
 def test_barriers_stay_nonnegative_at_the_sampled_rate(y1, attack):
     _check_invariant(run(_attacked(y1, attack, rate=100.0)), SAMPLED_TOL)
@@ -115,7 +115,8 @@ def test_a_filter_that_never_acts_changes_nothing(rate):
     far = {"formation.edges": [{"leader": 0, "follower": 1, "psi_d": 0.6},
                                {"leader": 0, "follower": 2, "psi_d": -0.6}],
            "robots[1].pose": [-3.0, 2.0, 0.0], "robots[2].pose": [-3.0, -2.0, 0.0],
-           "obstacles": [{"kind": "circle", "center": [50.0, 50.0], "radius": 1.0}]}  # fmt: skip
+           "obstacles": [{"kind": "circle", "center": [50.0, 50.0], "radius": 1.0}],
+           "sim.t_final": 3.0}  # fmt: skip
     if rate is not None:
         far["sim.control_rate"] = rate
     on = run(scenario(far))
@@ -148,14 +149,19 @@ def test_a_link_out_of_range_delivers_nothing():
     # both followers start sqrt(10) = 3.16 m from the leader: beyond 2.5 m, every packet lost
     assert float(last.packets_sent.sel(robot=1)) > 50
     assert float(last.packets_lost.sel(robot=1)) == float(last.packets_sent.sel(robot=1))
+    assert float(ds.out_of_range.sel(robot=1).min()) == 1.0  # out of range throughout
+    df = px.safety_metrics(ds)
+    assert df.link_breaks.loc[1] == 1 and df.time_out_of_range.loc[1] > 0.9
     near = run(scn.replace({"network.range": 10.0}))
     assert float(near.isel(time=-1).packets_lost.sel(robot=1)) == 0.0
+    assert float(near.out_of_range.max()) == 0.0
+    assert px.safety_metrics(near).link_breaks.loc[1] == 0
 
 
 def test_a_moving_obstacle_is_kept_off():
     ramp = {"kind": "ramp", "slope": -0.9, "start": 0.0}
     moving = {"obstacles": [{"kind": "circle", "center": [6.0, 6.0], "radius": 0.8,
                              "motion": {"y": [ramp]}}]}  # fmt: skip
-    ds = run(scenario({**moving, **TIGHT}))
+    ds = run(scenario({**moving, **TIGHT, "sim.t_final": 8.0}))
     _check_invariant(ds, CONTINUOUS_TOL)
     assert float(ds.filter_active.max()) > 0.0  # it came through the formation

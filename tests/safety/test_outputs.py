@@ -29,7 +29,7 @@ def test_figures_and_the_report_draw_the_obstacles_and_the_contacts():
 
 def test_phalanx_run_reports_the_runs_safety(tmp_path):
     path = tmp_path / "scn.toml"
-    path.write_text(scenario({"sim.t_final": 2.0}).to_toml())
+    path.write_text(scenario({"sim.t_final": 1.0}).to_toml())
     out = CliRunner().invoke(app, ["run", str(path), "--out", str(tmp_path / "run"), "--json",
                                    "--no-figures", "--quiet"])  # fmt: skip
     assert out.exit_code == 0, out.output

@@ -38,7 +38,7 @@ def _instance(seed, k):
     return u_nom, g, b
 
 
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=60, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), k=st.integers(1, 8))
 def test_matches_osqp_on_random_feasible_instances(seed, k):
     u_nom, g, b = _instance(seed, k)

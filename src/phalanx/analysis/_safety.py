@@ -16,6 +16,8 @@ SAFETY_COLUMNS = {
     "collisions": "1",  # contacts begun (clearance falling below 0)
     "time_unsafe": "s",  # time in contact
     "filter_effort": "N m",  # time mean of |tau - tau_nominal| (NaN: no filter)
+    "link_breaks": "1",  # times the incoming link went out of range (NaN: no link range)
+    "time_out_of_range": "s",  # time out of range (NaN: no link range)
 }
 
 
@@ -30,12 +32,14 @@ class Collision(NamedTuple):
     depth: float
 
 
-def _require(ds: xr.Dataset) -> None:
-    if "clearance_robots" not in ds.data_vars:
-        raise ResultError(
-            "this result has no clearances: a run records them when its scenario has "
-            "[[obstacles]], a robot radius or [safety] (docs/safety.md)"
-        )
+def _require(ds: xr.Dataset, or_range: bool = False) -> None:
+    if "clearance_robots" in ds.data_vars or (or_range and "out_of_range" in ds.data_vars):
+        return
+    raise ResultError(
+        "this result has no clearances: a run records them when its scenario has "
+        "[[obstacles]], a robot radius or [safety] (docs/safety.md)"
+        + (", and link ranges with [network] range" if or_range else "")
+    )
 
 
 def clearance(ds: xr.Dataset) -> xr.DataArray:
@@ -75,27 +79,32 @@ def collisions(ds: xr.Dataset) -> list[Collision]:
 
 
 def safety_metrics(ds: xr.Dataset) -> pd.DataFrame:
-    """Per robot over the whole run: min_distance, collisions, time_unsafe, filter_effort
-    (SAFETY_COLUMNS; docs/results.md). `df.attrs["units"]` per column."""
-    gap = clearance(ds)
+    """Per robot over the whole run: min_distance, collisions, time_unsafe, filter_effort,
+    link_breaks, time_out_of_range (SAFETY_COLUMNS; docs/results.md); NaN where the run has
+    no such record. `df.attrs["units"]` per column."""
+    _require(ds, or_range=True)
     t = ds.time.values
     dt = np.diff(t, append=t[-1]) if t.size > 1 else np.zeros_like(t)
-    events = collisions(ds)
+    has_gap = "clearance_robots" in ds.data_vars
+    gap = clearance(ds) if has_gap else None
+    events = collisions(ds) if has_gap else []
     rows = {}
     for rid in ds.robot.values:
-        g = gap.sel(robot=rid).values
-        unsafe = np.nan_to_num(g, nan=np.inf) < 0.0
-        effort = np.nan
+        row = dict.fromkeys(SAFETY_COLUMNS, np.nan)
+        if gap is not None:
+            g = gap.sel(robot=rid).values
+            finite = g[np.isfinite(g)]
+            row["min_distance"] = float(finite.min()) if finite.size else np.inf
+            row["collisions"] = sum(1 for c in events if c.robot == rid)
+            row["time_unsafe"] = float(np.sum(dt[np.nan_to_num(g, nan=np.inf) < 0.0]))
         if "filter_effort" in ds.data_vars:
             e = ds.filter_effort.sel(robot=rid).values
-            effort = float(np.nanmean(e)) if np.any(np.isfinite(e)) else np.nan
-        finite = g[np.isfinite(g)]
-        rows[int(rid)] = {
-            "min_distance": float(finite.min()) if finite.size else np.inf,
-            "collisions": sum(1 for c in events if c.robot == rid),
-            "time_unsafe": float(np.sum(dt[unsafe])),
-            "filter_effort": effort,
-        }
+            row["filter_effort"] = float(np.nanmean(e)) if np.any(np.isfinite(e)) else np.nan
+        if "out_of_range" in ds.data_vars and int(ds.leader.sel(robot=rid)) >= 0:
+            out = np.nan_to_num(ds.out_of_range.sel(robot=rid).values) > 0.5
+            row["link_breaks"] = len(_spans(out))
+            row["time_out_of_range"] = float(np.sum(dt[out]))
+        rows[int(rid)] = row
     df = pd.DataFrame.from_dict(rows, orient="index")[list(SAFETY_COLUMNS)]
     df.index.name = "robot"
     df.attrs["units"] = dict(SAFETY_COLUMNS)

@@ -91,6 +91,8 @@ class LinkRecord(NamedTuple):
     replay: Array  # (F,) 1.0 while a replay window is open, else 0.0
     attack_sent: Array  # (F, 3) the false data the attacker puts on the link now (eq. 5);
     # it reaches the follower only in a packet that is delivered
+    out_of_range: Array | None = None  # (F,) 1.0 while the link's ends are farther apart than
+    # its range (its packets are lost: a connectivity break); None: no link has a range
 
 
 class Snapshot(NamedTuple):

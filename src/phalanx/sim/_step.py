@@ -193,10 +193,9 @@ def sense(loop: ClosedLoop, hw: Hardware, guards: Guards, carry: StepState, ev):
     if hw.network is not None:
         assert net is not None and m.oracle is not None  # a network carries a link state
         due = broadcast & (period % hw.network.every == 0)
-        ends = snap.poses[np.array(loop.followers), :2] - snap.poses[np.array(loop.leaders), :2]
+        lengths = link_lengths(loop, snap.poses)
         net = hw.network.send(net, t, due, m.oracle.transmitted, snap.attack,
-                              jax.random.fold_in(key, 1),
-                              jnp.sqrt(jnp.sum(ends * ends, -1)))  # fmt: skip
+                              jax.random.fold_in(key, 1), lengths)  # fmt: skip
         net = hw.network.receive(net, t)
         received, attack = net.held, net.held_false
         sent = net.held_stamp
@@ -270,7 +269,10 @@ def control(loop: ClosedLoop, hw: Hardware, stepping: Stepping, carry: StepState
     signals = rows_where(due, sig_new, carry.signals)
     now = Used(sensed.received, sensed.attack, sensed.sent, measured_channels(sensed.measurement))
     used = rows_where(due, now, carry.used)
-    link = None if hw.network is None else link_record(hw, carry, t, used, sensed.truth.attack)
+    link = None
+    if hw.network is not None:
+        link = link_record(hw, carry, t, used, sensed.truth.attack,
+                           link_lengths(loop, sensed.truth.poses))  # fmt: skip
     measured = None if hw.sensors is None else used.measured
     detection, detected = carry.detection, carry.detected
     if hw.detection is not None:
@@ -294,13 +296,20 @@ def measured_channels(m: Measurement) -> Array:
     return jnp.stack([m.l, m.phi, m.theta, m.velocity[:, 0], m.velocity[:, 1]], -1)
 
 
-def link_record(hw: Hardware, carry: StepState, t: Array, used: Used,
-                attack: Array) -> LinkRecord:  # fmt: skip
+def link_lengths(loop: ClosedLoop, poses: Array) -> Array:
+    """(F,) [m] how far each follower is from its leader (centre to centre): its link's length."""
+    ends = poses[np.array(loop.followers), :2] - poses[np.array(loop.leaders), :2]
+    return jnp.sqrt(jnp.sum(ends * ends, -1))
+
+
+def link_record(hw: Hardware, carry: StepState, t: Array, used: Used, attack: Array,
+                lengths: Array | None = None) -> LinkRecord:  # fmt: skip
     """The network's record at `t` (after this event's packets were sent and received);
-    `attack` is the false data of eq. (5) on the wire at t."""
+    `attack` is the false data of eq. (5) on the wire at t; `lengths` the links' (F,) [m]."""
     assert hw.network is not None and carry.net is not None  # a network carries a link state
     net = carry.net
     dos, replay = hw.network.open_windows(t, net.held.shape[0])
+    reach = hw.network.reach
     return LinkRecord(
         age=t - used.sent,
         sent=net.n_sent.astype(t.dtype),
@@ -308,6 +317,9 @@ def link_record(hw: Hardware, carry: StepState, t: Array, used: Used,
         dos=dos.astype(t.dtype),
         replay=replay.astype(t.dtype),
         attack_sent=attack,
+        out_of_range=None
+        if reach is None or lengths is None
+        else (lengths > reach).astype(t.dtype),
     )
 
 
